@@ -63,18 +63,37 @@ def _nested_dataclass(tp: Any) -> type | None:
     return None
 
 
+def join_key(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
 def check_keys(cls: type, node: Mapping, where: str, what: str) -> None:
     """Raise a ConfigError for the first key of ``node`` that ``cls`` (a dataclass) does not have."""
     fields = _resolved_fields(cls)
     for key, value in node.items():
         if key not in fields:
             raise ConfigError(
-                f"{where}: unknown key '{key}' for {what}{did_you_mean(str(key), fields)} "
-                f"(valid keys: {', '.join(fields)})"
+                f"unknown key '{join_key(where, str(key))}' for {what}{did_you_mean(str(key), fields)} "
+                f"(valid keys{' of ' + where if where else ''}: {', '.join(fields)})"
             )
         sub = _nested_dataclass(fields[key][1])
         if sub is not None and isinstance(value, Mapping | DictConfig):
-            check_keys(sub, value, f"{where}.{key}", what)
+            check_keys(sub, value, join_key(where, key), what)
+
+
+def _leaf_type(cls: type, dotted: str) -> Any:
+    """The annotated type of the field at ``dotted`` inside the dataclass ``cls`` (None if unknown)."""
+    tp: Any = cls
+    for part in dotted.split("."):
+        sub = _nested_dataclass(tp)
+        if sub is None:
+            return None
+        fields = _resolved_fields(sub)
+        part = part.split("[")[0]
+        if part not in fields:
+            return None
+        tp = fields[part][1]
+    return tp
 
 
 def validate_dataclass(cls: type[T], node: Mapping | DictConfig | None, where: str, what: str) -> T:
@@ -86,29 +105,28 @@ def validate_dataclass(cls: type[T], node: Mapping | DictConfig | None, where: s
     if node is None:
         node = {}
     if not isinstance(node, Mapping | DictConfig):
-        raise ConfigError(f"{where}: expected a mapping of settings for {what}, got {type(node).__name__} {node!r}")
+        raise ConfigError(
+            f"{where or 'config'}: expected a mapping of settings for {what}, got {type(node).__name__} {node!r}"
+        )
     check_keys(cls, node, where, what)
     try:
         schema = OmegaConf.structured(cls)
         merged = OmegaConf.merge(schema, node)
         obj = OmegaConf.to_object(merged)
     except MissingMandatoryValue as err:
-        key = getattr(err, "full_key", None) or "?"
-        raise ConfigError(f"{where}.{key}: required setting missing for {what}; set it in the YAML or as {where}.{key}=...") from None
+        key = join_key(where, getattr(err, "full_key", None) or "?")
+        raise ConfigError(f"required setting '{key}' missing for {what}; set it in the YAML or as {key}=...") from None
     except ConfigKeyError as err:  # pragma: no cover - check_keys catches these first
-        raise ConfigError(f"{where}: {err.msg if hasattr(err, 'msg') else err} ({what})") from None
+        raise ConfigError(f"{where or 'config'}: {getattr(err, 'msg', err)} ({what})") from None
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None) or ""
-        fields = _resolved_fields(cls)
-        top = key.split(".")[0].split("[")[0] if key else ""
-        expected = f" (expected {_type_name(fields[top][1])})" if top in fields else ""
+        tp = _leaf_type(cls, key) if key else None
+        expected = f" (expected {_type_name(tp)})" if tp is not None else ""
         value = getattr(err, "value", None)
         detail = str(getattr(err, "msg", err)).splitlines()[0]
-        raise ConfigError(
-            f"{where}.{key}: invalid value {value!r} for {what}{expected}: {detail}"
-        ) from None
+        raise ConfigError(f"invalid value {value!r} for '{join_key(where, key)}' of {what}{expected}: {detail}") from None
     except (ValueError, TypeError) as err:  # cross-field checks in __post_init__
-        raise ConfigError(f"{where}: {what}: {err}") from None
+        raise ConfigError(f"{what}{' at ' + where if where else ''}: {err}") from None
     return obj  # type: ignore[return-value]
 
 

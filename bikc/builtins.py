@@ -1,0 +1,7 @@
+"""Import every built-in component so it registers itself. The tools import this (through
+``bikc.registry.load_plugins``); ``import bikc`` alone registers nothing and loads no plugin."""
+
+from __future__ import annotations
+
+import bikc.models.heads  # noqa: F401
+import bikc.models.networks  # noqa: F401

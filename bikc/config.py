@@ -1,0 +1,272 @@
+"""Load, override, validate and save run configs.
+
+``load_config(path, overrides)`` reads a YAML file, applies command-line overrides and returns the whole
+config validated and resolved, with every component node filled in with its defaults, before any heavy
+work starts. Overrides:
+
+* ``key.sub=value``: set one value (the value is parsed as YAML: ``3``, ``true``, ``[1, 2]``, ``null``);
+* ``key=@path/to/fragment.yaml``: replace the whole node with the fragment, so stale keys of the old
+  node (a previous head's settings, say) do not survive;
+* ``key={name: ddpm}``: replace the whole node with an inline mapping.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from bikc.errors import BikcError, ConfigError
+from bikc.registry import HEADS, NETWORKS, Registry, did_you_mean, validate_dataclass
+
+Stage = Literal["record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report"]
+STAGE_ORDER: tuple[str, ...] = ("record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report")
+
+
+def _node(name: str, **fields: Any) -> Any:
+    return field(default_factory=lambda: {"name": name, **fields})
+
+
+@dataclass
+class RunSection:
+    root: str = "runs"  # run folders go to <root>/<method>/<name>
+    name: str | None = None  # default: the start time, YYYYmmdd-HHMMSS
+
+
+@dataclass
+class KeyposePredictorSection:
+    """High-level keypose predictor g_w(k_{j+1}, m_{j+1} | o_t, k_j) (paper Sec. IV-C)."""
+
+    network: dict[str, Any] = _node("mlp")
+    head: dict[str, Any] = _node("consistency")
+    mode_loss_weight: float = 1.0  # beta of L_k + beta L_m
+
+
+@dataclass
+class TrajectorySection:
+    """Low-level trajectory generator pi_theta(a_t | o_t, k_{j+1}) (paper Sec. IV-D)."""
+
+    # "next": conditioned on the target keypose k_{j+1} it is given at deployment; "none": flat policy.
+    keypose: Literal["next", "none"] = "next"
+    horizon: int = 16  # H_a
+    n_action_steps: int = 8  # actions executed per chunk
+    obs_horizon: int = 2  # H_o
+    network: dict[str, Any] = _node("mlp")
+    head: dict[str, Any] = _node("consistency")
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.n_action_steps <= self.horizon:
+            raise ValueError(f"need 1 <= n_action_steps <= horizon, got {self.n_action_steps} and {self.horizon}")
+        if self.obs_horizon < 1:
+            raise ValueError(f"obs_horizon must be >= 1, got {self.obs_horizon}")
+
+
+@dataclass
+class BikcConfig:
+    """The whole run config: one YAML per method (configs/<method>.yaml)."""
+
+    method: str
+    seed: int = 0
+    plugins: list[str] = field(default_factory=list)  # extra plugin modules to import
+    plugin_dirs: list[str] = field(default_factory=lambda: ["plugins"])
+    stages: list[Stage] = field(default_factory=lambda: list(STAGE_ORDER))
+    run: RunSection = field(default_factory=RunSection)
+    keypose_predictor: KeyposePredictorSection | None = field(default_factory=KeyposePredictorSection)
+    trajectory: TrajectorySection = field(default_factory=TrajectorySection)
+
+    def __post_init__(self) -> None:
+        if len(set(self.stages)) != len(self.stages):
+            raise ValueError(f"stages lists a stage twice: {list(self.stages)}")
+        order = [s for s in STAGE_ORDER if s in self.stages]
+        if list(self.stages) != order:
+            raise ValueError(f"stages must keep the pipeline order {list(STAGE_ORDER)}, got {list(self.stages)}")
+        uses_keyposes = self.trajectory.keypose != "none"
+        if uses_keyposes and self.keypose_predictor is None:
+            raise ValueError("trajectory.keypose is 'next' but keypose_predictor is null: give it a predictor")
+        if not uses_keyposes and "fit_keypose" in self.stages:
+            raise ValueError("a flat policy (trajectory.keypose: none) has no fit_keypose stage; remove it")
+
+
+# Component nodes inside the whole config, and the registry each one is validated against.
+COMPONENTS: tuple[tuple[str, Registry], ...] = (
+    ("keypose_predictor.network", NETWORKS),
+    ("keypose_predictor.head", HEADS),
+    ("trajectory.network", NETWORKS),
+    ("trajectory.head", HEADS),
+)
+
+# Fragment folders under configs/ and the registry their files are nodes of.
+FRAGMENT_KINDS: dict[str, Registry] = {"head": HEADS, "network": NETWORKS}
+
+
+# -- reading ------------------------------------------------------------------------------------
+def read_yaml(path: str | Path, what: str = "config file") -> DictConfig:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{what} not found: {path}")
+    try:
+        node = OmegaConf.load(path)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ConfigError(f"{what} {path} is not valid YAML{where}: {problem}") from None
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"{what} {path}: {err}") from None
+    if not isinstance(node, DictConfig):
+        raise ConfigError(f"{what} {path} must hold a mapping at the top, got a list")
+    return node
+
+
+def parse_override(text: str) -> tuple[str, Any, bool]:
+    """``"a.b=3"`` -> ("a.b", 3, False); ``"a=@f.yaml"`` -> ("a", <fragment>, True)."""
+    if "=" not in text:
+        raise ConfigError(f"override '{text}' must look like key=value (or key=@fragment.yaml)")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"override '{text}': '{key}' is not a dotted key like trajectory.head.name")
+    if raw.startswith("@"):
+        frag = read_yaml(raw[1:], what=f"fragment file of override '{text}'")
+        return key, OmegaConf.to_container(frag), True
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw  # a plain string that merely looks odd to YAML
+    return key, value, isinstance(value, dict)
+
+
+def apply_overrides(cfg: DictConfig, overrides: Iterable[str]) -> DictConfig:
+    for text in overrides:
+        key, value, replace = parse_override(text)
+        try:
+            OmegaConf.update(cfg, key, value, merge=not replace, force_add=True)
+        except OmegaConfBaseException as err:
+            raise ConfigError(f"override '{text}' cannot be applied: {err}") from None
+    return cfg
+
+
+# -- validation ---------------------------------------------------------------------------------
+def _get(container: dict, dotted: str) -> Any:
+    node: Any = container
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _set(container: dict, dotted: str, value: Any) -> None:
+    *parents, last = dotted.split(".")
+    node = container
+    for part in parents:
+        node = node[part]
+    node[last] = value
+
+
+def validate_component(registry: Registry, node: Any, where: str) -> dict[str, Any]:
+    """Validate one component node; return it with every default filled in (name first)."""
+    try:
+        entry, cfg = registry.validate(node, where=where)
+    except ConfigError as err:
+        if "unknown key" in str(err) and "did you mean" not in str(err):
+            raise ConfigError(
+                f"{err}. To switch {registry.kind}s, replace the whole node "
+                f"({where}=@configs/{registry.kind}/<name>.yaml) so the old one's keys do not carry over"
+            ) from None
+        raise
+    return {"name": entry.name, **dataclasses.asdict(cfg)}
+
+
+def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
+    """Validate a whole config (after overrides); return it resolved, with defaults filled in."""
+    import bikc.builtins  # noqa: F401  - built-in components register themselves on import
+    try:
+        container = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"{source}: cannot resolve an interpolation: {err}") from None
+    assert isinstance(container, dict)
+    try:
+        top = validate_dataclass(BikcConfig, container, where="", what="the run config")
+        resolved = dataclasses.asdict(top)
+        for path, registry in COMPONENTS:
+            if resolved.get(path.split(".")[0]) is None:
+                continue  # the whole section is null (flat policies have no keypose predictor)
+            _set(resolved, path, validate_component(registry, _get(resolved, path), where=path))
+    except BikcError as err:
+        raise type(err)(f"{source}: {err}") from None
+    return OmegaConf.create(resolved)
+
+
+def load_config(path: str | Path, overrides: Sequence[str] = ()) -> DictConfig:
+    """Read ``path``, apply ``overrides`` and validate the whole config. Raises ConfigError."""
+    raw = read_yaml(path)
+    apply_overrides(raw, overrides)
+    return validate(raw, source=str(path))
+
+
+def raw_plugins(path: str | Path, overrides: Sequence[str] = ()) -> tuple[list[str], list[str]]:
+    """The ``plugins`` and ``plugin_dirs`` lists of a config before validation: plugins must be loaded
+    first, since they may register components the config names."""
+    raw = apply_overrides(read_yaml(path), overrides)
+    mods = raw.get("plugins", []) or []
+    dirs = raw.get("plugin_dirs", ["plugins"]) or []
+    for name, val in (("plugins", mods), ("plugin_dirs", dirs)):
+        if not OmegaConf.is_list(val) and not isinstance(val, list):
+            raise ConfigError(f"{path}: '{name}' must be a list of strings, got {val!r}")
+    return [str(m) for m in mods], [str(d) for d in dirs]
+
+
+def validate_fragment(path: str | Path) -> dict[str, Any]:
+    """Validate a fragment file under configs/<kind>/ against the registry of that kind."""
+    path = Path(path)
+    kind = path.parent.name
+    if kind not in FRAGMENT_KINDS:
+        raise ConfigError(
+            f"fragment {path}: folder '{kind}' names no component kind{did_you_mean(kind, FRAGMENT_KINDS)} "
+            f"(known: {', '.join(FRAGMENT_KINDS)})"
+        )
+    return validate_component(FRAGMENT_KINDS[kind], OmegaConf.to_container(read_yaml(path, "fragment file")), str(path))
+
+
+# -- saving -------------------------------------------------------------------------------------
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_config(cfg: DictConfig, run_dir: str | Path) -> Path:
+    """Save the resolved config as ``<run_dir>/config.yaml``."""
+    return atomic_write_text(Path(run_dir) / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+
+
+__all__ = [
+    "BikcConfig",
+    "BikcError",
+    "COMPONENTS",
+    "ConfigError",
+    "STAGE_ORDER",
+    "load_config",
+    "raw_plugins",
+    "save_config",
+    "validate",
+    "validate_fragment",
+]

@@ -1,0 +1,1 @@
+"""Models: encoders, networks, generative heads and the LightningModules that glue them."""

@@ -1,0 +1,5 @@
+"""Denoising networks called by heads as ``net(x_t, t, cond)``."""
+
+from __future__ import annotations
+
+from bikc.models.networks import mlp  # noqa: F401  (registration)

@@ -1,0 +1,38 @@
+# BiKC+ (paper: Sec. IV): a keypose predictor (consistency keypose head + MLP mode head) and a
+# keypose-conditioned consistency trajectory generator. Reads top to bottom; override any key with
+# `key=value`, or swap a whole component with `trajectory.head=@configs/head/ddpm.yaml`.
+method: bikc_plus
+seed: 0
+plugins: []            # extra plugin modules to import (files in plugin_dirs are loaded by themselves)
+plugin_dirs: [plugins]
+# The pipeline, in order. Each stage lands with its issue; until then fit.py stops at it with
+# "not implemented yet: <stage>".
+stages: [record, label, fit_keypose, fit_trajectory, evaluate, report]
+run:
+  root: runs
+  name: null           # default: the start time
+
+keypose_predictor:
+  # The paper uses a 1-D UNet for both levels (Sec. IV-E); it lands with the learning stack (issue 5).
+  # Until then the small conditional MLP is the only registered network.
+  network: {name: mlp, hidden_dims: [256, 256, 256]}
+  head:
+    name: consistency  # paper appendix A: Karras discretization, s0=10 -> s1=160 curriculum
+    sigma_min: 0.002
+    sigma_max: 80.0
+    sigma_data: 0.5
+    huber_c: 0.0064
+  mode_loss_weight: 1.0  # beta in L_k + beta * L_m
+
+trajectory:
+  keypose: next        # trained on k_{j+1}, the keypose it is given at deployment (GUIDE.md §7)
+  horizon: 16          # H_a
+  n_action_steps: 8
+  obs_horizon: 2       # H_o
+  network: {name: mlp, hidden_dims: [512, 512, 512]}
+  head:
+    name: consistency
+    sigma_min: 0.002
+    sigma_max: 80.0
+    sigma_data: 0.5
+    huber_c: 0.0064

@@ -1,0 +1,2 @@
+# Deterministic MSE head (BiKC's keypose predictor).
+name: regression

@@ -1,0 +1,111 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from bikc.config import load_config, save_config, validate_fragment
+from bikc.errors import BikcError, ConfigError, RegistryError
+
+REPO = Path(__file__).resolve().parents[1]
+MAIN = REPO / "configs" / "bikc_plus.yaml"
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_config_validates(path):
+    cfg = load_config(path)
+    assert cfg.method == path.stem
+
+
+@pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*/*.yaml")), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_fragment_validates(path):
+    node = validate_fragment(path)
+    assert node["name"]
+
+
+def test_scalar_and_list_overrides():
+    cfg = load_config(MAIN, ["seed=7", "trajectory.horizon=8", "trajectory.n_action_steps=4", "stages=[record]"])
+    assert cfg.seed == 7 and cfg.trajectory.horizon == 8 and list(cfg.stages) == ["record"]
+
+
+def test_defaults_are_filled_into_component_nodes():
+    cfg = load_config(MAIN)
+    assert cfg.trajectory.head.rho == 7.0  # not in the YAML, filled from the dataclass
+    assert cfg.trajectory.head.s1 == 160
+
+
+def test_fragment_replaces_the_whole_node():
+    cfg = load_config(MAIN, [f"trajectory.head=@{REPO / 'configs/head/ddpm.yaml'}"])
+    head = OmegaConf.to_container(cfg.trajectory.head)
+    assert head["name"] == "ddpm"
+    assert "sigma_max" not in head  # the consistency head's keys did not survive
+
+
+def test_inline_mapping_replaces_the_whole_node():
+    cfg = load_config(MAIN, ["trajectory.head={name: ddpm, num_inference_steps: 5}"])
+    assert cfg.trajectory.head.num_inference_steps == 5 and "sigma_max" not in cfg.trajectory.head
+
+
+def test_name_only_override_keeps_stale_keys_and_says_how_to_switch():
+    with pytest.raises(ConfigError) as err:
+        load_config(MAIN, ["trajectory.head.name=ddpm"])
+    msg = str(err.value)
+    assert "unknown key 'trajectory.head.sigma_min' for head 'ddpm'" in msg
+    assert "trajectory.head=@configs/head/<name>.yaml" in msg
+
+
+def test_unknown_top_level_key_names_it_and_the_valid_keys():
+    with pytest.raises(ConfigError) as err:
+        load_config(MAIN, ["foo.bar=1"])
+    msg = str(err.value)
+    assert "unknown key 'foo'" in msg and "valid keys: method, seed" in msg and str(MAIN) in msg
+
+
+def test_misspelled_head_name_hints():
+    with pytest.raises(RegistryError, match="did you mean 'consistency'"):
+        load_config(MAIN, ["trajectory.head.name=consistensy"])
+
+
+def test_nested_typo_and_wrong_type():
+    with pytest.raises(ConfigError, match="did you mean 'horizon'"):
+        load_config(MAIN, ["trajectory.horizn=3"])
+    with pytest.raises(ConfigError, match=r"'trajectory.horizon'.*expected int"):
+        load_config(MAIN, ["trajectory.horizon=abc"])
+    with pytest.raises(ConfigError, match=r"expected Literal\['next', 'none'\]"):
+        load_config(MAIN, ["trajectory.keypose=previous"])
+
+
+def test_cross_field_checks():
+    with pytest.raises(ConfigError, match="n_action_steps <= horizon"):
+        load_config(MAIN, ["trajectory.n_action_steps=32"])
+    with pytest.raises(ConfigError, match="pipeline order"):
+        load_config(MAIN, ["stages=[label, record]"])
+    with pytest.raises(ConfigError, match="has no fit_keypose stage"):
+        load_config(MAIN, ["trajectory.keypose=none"])
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("method: x\n  seed: [1\n")
+    with pytest.raises(ConfigError, match=r"not valid YAML \(line"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="fragment file of override"):
+        load_config(MAIN, ["trajectory.head=@/nonexistent/head.yaml"])
+    with pytest.raises(ConfigError, match="must look like key=value"):
+        load_config(MAIN, ["seed"])
+
+
+def test_saved_config_reloads_identically(tmp_path):
+    cfg = load_config(MAIN, ["seed=3"])
+    path = save_config(cfg, tmp_path / "run")
+    assert path.name == "config.yaml"
+    assert not [p for p in path.parent.iterdir() if p.name.endswith(".tmp")]
+    again = load_config(path)
+    assert OmegaConf.to_container(again) == OmegaConf.to_container(cfg)
+
+
+def test_errors_are_bikc_errors():
+    assert issubclass(ConfigError, BikcError) and issubclass(RegistryError, BikcError)

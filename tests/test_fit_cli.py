@@ -1,0 +1,80 @@
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def fit(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(REPO / "tools" / "fit.py"), *args], cwd=cwd, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_unknown_key_fails_cleanly():
+    out = fit("--config", "configs/bikc_plus.yaml", "foo.bar=1")
+    assert out.returncode == 2
+    assert "unknown key 'foo'" in out.stderr and "valid keys" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_misspelled_head_hints():
+    out = fit("--config", "configs/bikc_plus.yaml", "trajectory.head.name=consistensy")
+    assert out.returncode == 2
+    assert "did you mean 'consistency'" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_unbuilt_stage_fails_loudly_after_saving_config(tmp_path):
+    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1")
+    assert out.returncode == 2
+    assert "not implemented yet: " in out.stderr
+    assert (tmp_path / "bikc_plus" / "r1" / "config.yaml").is_file()
+
+
+def test_print_config_and_list():
+    out = fit("--config", "configs/dp.yaml", "--print-config")
+    assert out.returncode == 0, out.stderr
+    assert "name: ddpm" in out.stdout
+    out = fit("--list")
+    assert out.returncode == 0 and "consistency" in out.stdout and "sigma_max: float = 80.0" in out.stdout
+    out = subprocess.run([sys.executable, "tools/registry.py"], cwd=REPO, capture_output=True, text=True)
+    assert out.returncode == 0 and "heads (" in out.stdout
+
+
+def test_help_documents_options():
+    out = fit("--help")
+    assert out.returncode == 0 and "--config" in out.stdout and "key=@fragment.yaml" in out.stdout
+
+
+def test_plugin_dir_from_config_selects_a_plugin_head(tmp_path):
+    plugdir = tmp_path / "myplugins"
+    plugdir.mkdir()
+    (plugdir / "gain_head.py").write_text(
+        textwrap.dedent(
+            """
+            from dataclasses import dataclass
+            from bikc.registry import HEADS
+            from bikc.models.heads.regression import RegressionHead, RegressionConfig
+
+            @dataclass
+            class GainConfig(RegressionConfig):
+                gain: float = 2.0
+
+            @HEADS.register("gain_head", config=GainConfig)
+            class GainHead(RegressionHead):
+                pass
+            """
+        )
+    )
+    out = fit(
+        "--config", str(REPO / "configs/bikc_plus.yaml"), f"plugin_dirs=[{plugdir}]",
+        "trajectory.head={name: gain_head, gain: 3.0}", "--print-config", cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "gain: 3.0" in out.stdout
+    (plugdir / "gain_head.py").write_text("raise ValueError('boom')\n")
+    out = fit("--config", str(REPO / "configs/bikc_plus.yaml"), f"plugin_dirs=[{plugdir}]", "--print-config", cwd=tmp_path)
+    assert out.returncode == 2 and "gain_head.py failed to import: ValueError: boom" in out.stderr

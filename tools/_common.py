@@ -1,0 +1,41 @@
+"""Shared start-up of the command-line tools: logging, plugin loading, one-line errors."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def setup_logging(verbose: bool = False) -> None:
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+    )
+
+
+def plugin_dirs(configured: Iterable[str] = ("plugins",)) -> list[Path]:
+    """Configured plugin folders (relative to the working directory), then the repository's own."""
+    dirs: list[Path] = []
+    for d in [*map(Path, configured), REPO / "plugins"]:
+        if d.resolve() not in {x.resolve() for x in dirs}:
+            dirs.append(d)
+    return dirs
+
+
+def run_main(main: Callable[[], int | None]) -> None:
+    """Run ``main``; a user error (BikcError) prints one line and exits 2, without a traceback."""
+    from bikc.errors import BikcError
+
+    try:
+        sys.exit(main() or 0)
+    except BikcError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
