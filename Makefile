@@ -12,7 +12,10 @@ TORCH_CPU ?= torch==2.13.0
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	-$(BIN)/python -m pip install -q --no-index "$(TORCH_CPU)" 2>/dev/null && echo "installed the local CPU build $(TORCH_CPU)" || echo "note: no local $(TORCH_CPU) wheel; pip resolves torch from the project range"
+	@if $(BIN)/python -m pip download -q --no-deps --no-index -d $(VENV)/.torch-probe "$(TORCH_CPU)" >/dev/null 2>&1; then \
+	  echo "installing the local CPU build $(TORCH_CPU)"; $(BIN)/python -m pip install -q "$(TORCH_CPU)"; \
+	else echo "note: no local $(TORCH_CPU) wheel here; pip resolves torch from the project range"; fi
+	@rm -rf $(VENV)/.torch-probe
 
 $(VENV)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install -q -e .
