@@ -3,5 +3,6 @@
 
 from __future__ import annotations
 
+import bikc.envs  # noqa: F401
 import bikc.models.heads  # noqa: F401
 import bikc.models.networks  # noqa: F401

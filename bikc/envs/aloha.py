@@ -1,0 +1,268 @@
+"""Simulated bimanual ALOHA tasks on gym-aloha's MJCF assets, through dm_control's MuJoCo bindings.
+
+Conventions (ALOHA / ACT): 50 Hz control (10 physics steps of 2 ms), 400 steps an episode; a 14-D joint
+vector per step [left arm 6, left gripper 1, right arm 6, right gripper 1] with grippers normalized to
+[0, 1] (0 closed, 1 open). Actions are joint targets in the same layout.
+
+Every env owns its physics and its random state: ``reset(seed)`` is deterministic and several envs in
+one process never share pose state (gym-aloha's tasks read a module-global ``BOX_POSE``; we do not).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from bikc.envs.gl import ensure_gl
+from bikc.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+FPS = 50
+DT = 1.0 / FPS
+CAMERAS = ("top", "angle", "front_close", "left_wrist", "right_wrist")
+
+# The 16 actuated joints at reset: [waist, shoulder, elbow, forearm_roll, wrist_angle, wrist_rotate,
+# left_finger, right_finger] per arm (gym-aloha's START_ARM_POSE).
+START_ARM_POSE = np.array([0, -0.96, 1.16, 0, -0.3, 0, 0.02239, -0.02239] * 2, dtype=np.float64)
+
+# Finger position range of the simulated (puppet) gripper, metres of finger travel.
+GRIPPER_POS_CLOSE = 0.01844
+GRIPPER_POS_OPEN = 0.05800
+GRIPPER_CTRL_RANGE = (0.021, 0.057)  # the finger actuators' ctrlrange
+
+
+def normalize_gripper_pos(x: np.ndarray | float) -> np.ndarray | float:
+    return (x - GRIPPER_POS_CLOSE) / (GRIPPER_POS_OPEN - GRIPPER_POS_CLOSE)
+
+
+def normalize_gripper_vel(v: np.ndarray | float) -> np.ndarray | float:
+    return v / (GRIPPER_POS_OPEN - GRIPPER_POS_CLOSE)
+
+
+def gripper_ctrl(a: np.ndarray | float) -> np.ndarray | float:
+    """Normalized gripper command -> finger actuator target (ctrl = 0.01844 + a * 0.03956, clipped)."""
+    return np.clip(GRIPPER_POS_CLOSE + np.asarray(a) * (GRIPPER_POS_OPEN - GRIPPER_POS_CLOSE), *GRIPPER_CTRL_RANGE)
+
+
+def assets_dir() -> Path:
+    import gym_aloha
+
+    return Path(gym_aloha.__file__).resolve().parent / "assets"
+
+
+@dataclass
+class TaskConfig:
+    """Settings shared by the simulated ALOHA tasks."""
+
+    cameras: list[str] = field(default_factory=lambda: ["top"])
+    resolution: list[int] = field(default_factory=lambda: [240, 320])  # [height, width]
+    # "fast": shadows and multisampling off (about 9 ms a frame here); "full": the scene as shipped
+    # (4096 shadow map, 4x multisampling; about 60 ms a frame). Train and evaluate with the same one.
+    render_quality: Literal["fast", "full"] = "fast"
+    episode_len: int = 400
+    # A stage counts as reached once its predicate holds this many consecutive steps (robust to the
+    # one-step contact flicker of a held object).
+    stage_min_steps: int = 3
+
+    def __post_init__(self) -> None:
+        bad = [c for c in self.cameras if c not in CAMERAS]
+        if bad:
+            raise ValueError(f"unknown camera(s) {bad}; the model has {list(CAMERAS)}")
+        if len(self.resolution) != 2 or min(self.resolution) < 8:
+            raise ValueError(f"resolution must be [height, width] with both >= 8, got {list(self.resolution)}")
+        if self.episode_len < 1 or self.stage_min_steps < 1:
+            raise ValueError("episode_len and stage_min_steps must be >= 1")
+
+
+class ContactMap:
+    """Maps MuJoCo geoms to task entities and turns the active contacts into an entity graph."""
+
+    def __init__(self, physics: Any, entities: Sequence[str], geom_entity) -> None:
+        self.entities = tuple(entities)
+        self.pairs: tuple[tuple[str, str], ...] = tuple(itertools.combinations(self.entities, 2))
+        self._pair_index = {frozenset(p): i for i, p in enumerate(self.pairs)}
+        model = physics.model
+        self.geom_names = [model.id2name(i, "geom") or "" for i in range(model.ngeom)]
+        self.geom_to_entity = [geom_entity(n) for n in self.geom_names]
+
+    def geom_pairs(self, physics: Any) -> set[frozenset[str]]:
+        """Unordered pairs of geom names in contact now."""
+        con = physics.data.contact
+        n = physics.data.ncon
+        return {frozenset((self.geom_names[a], self.geom_names[b])) for a, b in zip(con.geom1[:n], con.geom2[:n], strict=True)}
+
+    def graph(self, physics: Any) -> np.ndarray:
+        """A (P,) uint8 vector over ``pairs``: 1 where the two entities touch."""
+        out = np.zeros(len(self.pairs), dtype=np.uint8)
+        con = physics.data.contact
+        n = physics.data.ncon
+        for a, b in zip(con.geom1[:n], con.geom2[:n], strict=True):
+            ea, eb = self.geom_to_entity[a], self.geom_to_entity[b]
+            if ea is None or eb is None or ea == eb:
+                continue
+            out[self._pair_index[frozenset((ea, eb))]] = 1
+        return out
+
+    def edges(self, graph: np.ndarray) -> list[tuple[str, str]]:
+        return [self.pairs[i] for i in np.flatnonzero(graph)]
+
+
+def arm_entity(geom: str) -> str | None:
+    """Gripper links (7_gripper .. 10_*_finger) of each arm are that arm's gripper entity; lower links
+    are ignored (an elbow brushing the table is no contact of interest)."""
+    for side in ("left", "right"):
+        prefix = f"vx300s_{side}/"
+        if geom.startswith(prefix):
+            link = geom[len(prefix) :]
+            num = link.split("_", 1)[0]
+            return f"{side}_gripper" if num.isdigit() and int(num) >= 7 else None
+    return None
+
+
+class AlohaTask:
+    """Base class of the simulated bimanual tasks (joint-position control).
+
+    Subclasses set ``name``, ``xml``, ``ee_xml``, ``entities``, ``stages`` and implement
+    ``sample_objects``, ``geom_entity`` and ``stage_flags``.
+    """
+
+    name: str = ""
+    xml: str = ""
+    ee_xml: str = ""
+    entities: tuple[str, ...] = ()
+    stages: tuple[str, ...] = ()
+    object_dim: int = 0  # length of the object-state vector (7 per free body: position + quaternion)
+
+    def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
+        self.cfg = cfg or TaskConfig()
+        ensure_gl()
+        from dm_control import mujoco  # after ensure_gl: MuJoCo reads MUJOCO_GL on import
+
+        self.physics = mujoco.Physics.from_xml_path(str(assets_dir() / self.xml))
+        configure_rendering(self.physics, self.cfg.render_quality)
+        self.n_substeps = int(round(DT / self.physics.model.opt.timestep))
+        self.contacts = ContactMap(self.physics, self.entities, self.geom_entity)
+        self.t = 0
+        self.seed: int | None = None
+
+    # -- task specifics ---------------------------------------------------------------------------
+    @staticmethod
+    def sample_objects(rng: np.random.Generator) -> np.ndarray:
+        """Object free-joint poses (object_dim,) for a new episode."""
+        raise NotImplementedError
+
+    @staticmethod
+    def geom_entity(geom: str) -> str | None:
+        raise NotImplementedError
+
+    def stage_flags(self, geom_pairs: set[frozenset[str]]) -> np.ndarray:
+        """(S,) uint8: which stage predicates hold at this step."""
+        raise NotImplementedError
+
+    def touching(self, geom_pairs: set[frozenset[str]]) -> set[tuple[str, str]]:
+        """Sorted entity pairs in contact, from unordered geom-name pairs."""
+        out = set()
+        for pair in geom_pairs:
+            a, b = tuple(pair) if len(pair) == 2 else (next(iter(pair)),) * 2
+            ea, eb = self.geom_entity(a), self.geom_entity(b)
+            if ea and eb and ea != eb:
+                out.add(tuple(sorted((ea, eb))))
+        return out
+
+    # -- episode ------------------------------------------------------------------------------
+    def object_pose_for_seed(self, seed: int) -> np.ndarray:
+        return self.sample_objects(np.random.default_rng(seed))
+
+    def reset(self, seed: int) -> dict[str, Any]:
+        self.seed = int(seed)
+        self.t = 0
+        place_robot_and_objects(self.physics, self.object_pose_for_seed(seed))
+        self.physics.data.ctrl[:] = START_ARM_POSE
+        return self.observe()
+
+    def step(self, action: np.ndarray) -> dict[str, Any]:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (14,):
+            raise ValueError(f"{self.name}: action must have shape (14,), got {action.shape}")
+        self.physics.data.ctrl[:] = joint_action_to_ctrl(action)
+        self.physics.step(self.n_substeps)
+        self.t += 1
+        return self.observe()
+
+    def observe(self, render: bool = True) -> dict[str, Any]:
+        obs = {
+            "qpos": joint_qpos(self.physics),
+            "qvel": joint_qvel(self.physics),
+            "object_state": self.object_state(),
+            "contacts": self.contacts.graph(self.physics),
+            "stages": self.stage_flags(self.contacts.geom_pairs(self.physics)),
+        }
+        obs["images"] = {c: self.render(c) for c in self.cfg.cameras} if render else {}
+        return obs
+
+    def object_state(self) -> np.ndarray:
+        return self.physics.data.qpos[16 : 16 + self.object_dim].astype(np.float32).copy()
+
+    def render(self, camera: str) -> np.ndarray:
+        h, w = self.cfg.resolution
+        return self.physics.render(height=h, width=w, camera_id=camera)
+
+    def close(self) -> None:
+        free = getattr(self.physics, "free", None)
+        if callable(free):
+            free()
+
+
+# -- shared physics helpers (used by both the joint-space env and the end-effector expert) ------------
+def configure_rendering(physics: Any, quality: str) -> None:
+    if quality == "fast":
+        physics.model.vis.quality.shadowsize = 0
+        physics.model.vis.quality.offsamples = 0
+
+
+def place_robot_and_objects(physics: Any, object_pose: np.ndarray) -> None:
+    with physics.reset_context():
+        physics.data.qpos[:16] = START_ARM_POSE
+        physics.data.qpos[16 : 16 + len(object_pose)] = object_pose
+
+
+def joint_qpos(physics: Any) -> np.ndarray:
+    q = physics.data.qpos
+    return np.concatenate(
+        [q[0:6], [normalize_gripper_pos(q[6])], q[8:14], [normalize_gripper_pos(q[14])]]
+    ).astype(np.float32)
+
+
+def joint_qvel(physics: Any) -> np.ndarray:
+    v = physics.data.qvel
+    return np.concatenate(
+        [v[0:6], [normalize_gripper_vel(v[6])], v[8:14], [normalize_gripper_vel(v[14])]]
+    ).astype(np.float32)
+
+
+def joint_action_to_ctrl(action: np.ndarray) -> np.ndarray:
+    gl, gr = gripper_ctrl(action[6]), gripper_ctrl(action[13])
+    return np.concatenate([action[0:6], [gl, -gl], action[7:13], [gr, -gr]])
+
+
+def first_sustained(flags: np.ndarray, min_steps: int) -> int:
+    """Index of the first step that starts a run of ``min_steps`` consecutive true flags, or -1."""
+    run = 0
+    for i, f in enumerate(np.asarray(flags, dtype=bool)):
+        run = run + 1 if f else 0
+        if run >= min_steps:
+            return i - min_steps + 1
+    return -1
+
+
+def check_cameras(cameras: Sequence[str]) -> None:
+    bad = [c for c in cameras if c not in CAMERAS]
+    if bad:
+        raise ConfigError(f"unknown camera(s) {bad}; the ALOHA model has {list(CAMERAS)}")

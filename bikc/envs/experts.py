@@ -1,0 +1,242 @@
+"""Scripted experts for the simulated tasks (our own waypoints).
+
+An expert plans waypoints for both grippers in end-effector (mocap) space from the object poses, rolls
+them out on the task's end-effector model (mocap bodies welded to the grippers), records the joint
+trajectory, and that trajectory is then replayed in joint space on the task's joint-position model.
+Only episodes whose joint replay succeeds are kept as demonstrations.
+
+MuJoCo facts this rests on (measured with mujoco 4.0.1):
+
+* Since MuJoCo 3.0 the weld constraint's rotational part is much weaker (weld scaling changed; mujoco
+  issue #1483): with the shipped torquescale of 1 the grippers do not follow the mocap orientation
+  (15 degrees off at a 60 degree tilt) and the experts mostly fail. We raise each weld's torquescale
+  (``eq_data[10]``) at load.
+* The weld's relative pose puts the mocap point about 2 cm inside the fingertips. At reset we place the
+  mocap where the weld is already satisfied, so the arm does not jump at t = 0.
+* Joint replay sags a few millimetres under load (weak wrist actuators) against the end-effector
+  rollout, so the scripts approach slowly, settle before closing, approach slightly low and overlap
+  the fingers generously at the handover.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from bikc.envs.aloha import (
+    AlohaTask,
+    ContactMap,
+    assets_dir,
+    configure_rendering,
+    gripper_ctrl,
+    joint_qpos,
+    place_robot_and_objects,
+)
+from bikc.envs.rotations import quat_conj, quat_from_axis_angle, quat_mul, quat_rotate, quat_slerp
+
+EXPERT_VERSION = "bikc-expert-1"
+OPEN, CLOSED = 1.0, 0.0
+WELD_TORQUESCALE = 10  # index into a weld constraint's eq_data
+
+
+@dataclass
+class Waypoint:
+    t: int
+    xyz: np.ndarray
+    quat: np.ndarray
+    gripper: float
+
+
+def interpolate(waypoints: Sequence[Waypoint], t: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Piecewise-linear position and gripper, slerped orientation, held after the last waypoint."""
+    if t <= waypoints[0].t:
+        w = waypoints[0]
+        return w.xyz, w.quat, w.gripper
+    for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
+        if a.t <= t <= b.t:
+            f = (t - a.t) / max(b.t - a.t, 1)
+            return (
+                a.xyz + f * (b.xyz - a.xyz),
+                quat_slerp(a.quat, b.quat, f),
+                a.gripper + f * (b.gripper - a.gripper),
+            )
+    w = waypoints[-1]
+    return w.xyz, w.quat, w.gripper
+
+
+class EndEffectorSim:
+    """The task's end-effector model: grippers follow two mocap bodies through weld constraints."""
+
+    def __init__(self, task: type[AlohaTask], torquescale: float = 20.0, render_quality: str = "fast") -> None:
+        from dm_control import mujoco
+
+        self.physics = mujoco.Physics.from_xml_path(str(assets_dir() / task.ee_xml))
+        configure_rendering(self.physics, render_quality)
+        # Stiffen the welds' rotation (see the module docstring). A weld's eq_data is anchor (3),
+        # relative pose (3 + 4), torquescale (1) and, in MuJoCo 4, one more entry: index 10 is the
+        # torquescale (measured: setting index 11 leaves a 15 degree orientation error, index 10 removes it).
+        self.physics.model.eq_data[:, WELD_TORQUESCALE] = torquescale
+        self.n_substeps = int(round(0.02 / self.physics.model.opt.timestep))
+        m = self.physics.model
+        self._gripper_body = [m.name2id(f"vx300s_{s}/gripper_link", "body") for s in ("left", "right")]
+        self.contacts = ContactMap(self.physics, task.entities, task.geom_entity)
+
+    def reset(self, object_pose: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Place robot and objects; put each mocap where its weld holds. Returns the mocap poses."""
+        place_robot_and_objects(self.physics, object_pose)
+        d, m = self.physics.data, self.physics.model
+        poses = []
+        for k, body in enumerate(self._gripper_body):
+            g_pos, g_quat = d.xpos[body].copy(), d.xquat[body].copy()
+            rel_pos, rel_quat = m.eq_data[k, 3:6], m.eq_data[k, 6:10]
+            # The weld holds when gripper = mocap * relpose, so mocap = gripper * relpose^-1.
+            q = quat_mul(g_quat, quat_conj(rel_quat))
+            p = g_pos - quat_rotate(q, rel_pos)
+            d.mocap_pos[k], d.mocap_quat[k] = p, q
+            poses.append((p.copy(), q.copy()))
+        d.ctrl[:] = [gripper_ctrl(OPEN), -gripper_ctrl(OPEN)] * 2
+        return poses
+
+    def step(self, left: tuple[np.ndarray, np.ndarray, float], right: tuple[np.ndarray, np.ndarray, float]) -> None:
+        d = self.physics.data
+        for k, (xyz, quat, grip) in enumerate((left, right)):
+            d.mocap_pos[k] = xyz
+            d.mocap_quat[k] = quat
+            g = gripper_ctrl(grip)
+            d.ctrl[2 * k : 2 * k + 2] = [g, -g]
+        self.physics.step(self.n_substeps)
+
+
+@dataclass
+class ExpertPlan:
+    left: list[Waypoint]
+    right: list[Waypoint]
+
+
+def _wp(t, xyz, quat, g):
+    return Waypoint(int(t), np.asarray(xyz, dtype=float), np.asarray(quat, dtype=float), float(g))
+
+
+def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
+    """Right gripper picks the cube from above (tilted), meets the left gripper mid-air, hands over."""
+    cube = obj[:3].copy()
+    (l0, lq0), (r0, rq0) = start
+    jitter = _jitter(rng, noise)
+    meet = np.array([0.0, 0.5, 0.25]) + jitter()
+    r_pick = quat_mul(quat_from_axis_angle([0, 1, 0], -60.0), rq0)  # tilt the right gripper down
+    l_meet = quat_mul(quat_from_axis_angle([1, 0, 0], 90.0), lq0)  # left fingers close vertically
+    grasp = cube + np.array([0.0, 0.0, P["cube_dz"]])
+    right = [
+        _wp(0, r0, rq0, OPEN),
+        _wp(90, cube + [0, 0, 0.09] + jitter(), r_pick, OPEN),
+        _wp(130, grasp + [0, 0, 0.01], r_pick, OPEN),
+        _wp(145, grasp, r_pick, OPEN),
+        _wp(165, grasp, r_pick, CLOSED),
+        _wp(175, grasp, r_pick, CLOSED),
+        _wp(230, meet, r_pick, CLOSED),
+        _wp(300, meet, r_pick, CLOSED),
+        _wp(315, meet, r_pick, OPEN),
+        _wp(350, meet + [0.12, 0, 0.02], r_pick, OPEN),
+        _wp(400, meet + [0.12, 0, 0.02], r_pick, OPEN),
+    ]
+    hand = meet + np.array([P["hand_dx"], 0.0, P["hand_dz"]])
+    left = [
+        _wp(0, l0, lq0, OPEN),
+        _wp(140, meet + [-0.12, 0, 0.0] + jitter(), l_meet, OPEN),
+        _wp(240, meet + [-0.10, 0, 0.0], l_meet, OPEN),
+        _wp(270, hand, l_meet, OPEN),
+        _wp(280, hand, l_meet, OPEN),
+        _wp(300, hand, l_meet, CLOSED),
+        _wp(330, hand, l_meet, CLOSED),
+        _wp(370, hand + [-0.08, 0, 0.0], l_meet, CLOSED),
+        _wp(400, hand + [-0.08, 0, 0.0], l_meet, CLOSED),
+    ]
+    return ExpertPlan(left=left, right=right)
+
+
+def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
+    """Left gripper picks the socket, right gripper the peg; both lift, meet, and the peg goes in."""
+    peg, socket = obj[:3].copy(), obj[7:10].copy()
+    (l0, lq0), (r0, rq0) = start
+    jitter = _jitter(rng, noise)
+    meet = np.array([0.0, 0.5, 0.15]) + jitter()
+    r_pick = quat_mul(quat_from_axis_angle([0, 1, 0], -60.0), rq0)
+    l_pick = quat_mul(quat_from_axis_angle([0, 1, 0], 60.0), lq0)
+    peg_grasp = peg + np.array([0.0, 0.0, -0.002])
+    sock_grasp = socket + np.array([0.0, 0.0, -0.002])
+    right = [
+        _wp(0, r0, rq0, OPEN),
+        _wp(90, peg + [0, 0, 0.09] + jitter(), r_pick, OPEN),
+        _wp(130, peg_grasp + [0, 0, 0.01], r_pick, OPEN),
+        _wp(145, peg_grasp, r_pick, OPEN),
+        _wp(165, peg_grasp, r_pick, CLOSED),
+        _wp(175, peg_grasp, r_pick, CLOSED),
+        _wp(230, meet + [0.12, 0, P["ins_dz"]], r_pick, CLOSED),
+        _wp(250, meet + [0.12, 0, P["ins_dz"]], r_pick, CLOSED),
+        _wp(330, meet + [P["ins_dx"], 0, P["ins_dz"]], r_pick, CLOSED),
+        _wp(400, meet + [P["ins_dx"], 0, P["ins_dz"]], r_pick, CLOSED),
+    ]
+    left = [
+        _wp(0, l0, lq0, OPEN),
+        _wp(90, socket + [0, 0, 0.09] + jitter(), l_pick, OPEN),
+        _wp(130, sock_grasp + [0, 0, 0.01], l_pick, OPEN),
+        _wp(145, sock_grasp, l_pick, OPEN),
+        _wp(165, sock_grasp, l_pick, CLOSED),
+        _wp(175, sock_grasp, l_pick, CLOSED),
+        _wp(230, meet + [-0.12, 0, 0.0], l_pick, CLOSED),
+        _wp(250, meet + [-0.12, 0, 0.0], l_pick, CLOSED),
+        _wp(330, meet + [-0.06, 0, 0.0], l_pick, CLOSED),
+        _wp(400, meet + [-0.06, 0, 0.0], l_pick, CLOSED),
+    ]
+    return ExpertPlan(left=left, right=right)
+
+
+# Offsets (m) tuned on joint replay with mujoco 4.0.1 (100 seeds each, see tests and the README):
+# cube_dz: mocap height over the cube centre at the grasp; hand_dx: left mocap behind the meet point at
+# the handover (finger overlap); ins_dx / ins_dz: right mocap at the end of the insertion, relative to
+# the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower in its gripper).
+P = {"cube_dz": 0.008, "hand_dx": -0.028, "hand_dz": 0.0, "ins_dx": 0.0, "ins_dz": 0.005}
+
+PLANS = {"transfer_cube": transfer_cube_plan, "insertion": insertion_plan}
+
+
+def _jitter(rng: np.random.Generator | None, noise: float):
+    def draw() -> np.ndarray:
+        if rng is None or noise <= 0:
+            return np.zeros(3)
+        return rng.normal(0.0, noise, size=3)
+
+    return draw
+
+
+@dataclass
+class ExpertEpisode:
+    actions: np.ndarray  # (T, 14) joint targets with normalized gripper commands
+    ee_stage_flags: np.ndarray  # (T, S) stage predicates during the end-effector rollout
+
+
+def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffectorSim | None = None) -> ExpertEpisode:
+    """Roll the scripted expert out in end-effector space; return the joint trajectory to replay.
+
+    The action at step t is the joint configuration the end-effector rollout reached after step t
+    (arm joints) with the commanded, normalized gripper values.
+    """
+    ee = ee or EndEffectorSim(type(task), render_quality=task.cfg.render_quality)
+    obj = task.object_pose_for_seed(seed)
+    start = ee.reset(obj)
+    rng = np.random.default_rng([seed, 1]) if noise > 0 else None
+    plan = PLANS[task.name](obj, start, rng, noise)
+    T = task.cfg.episode_len
+    actions = np.zeros((T, 14), dtype=np.float32)
+    flags = np.zeros((T, len(task.stages)), dtype=np.uint8)
+    for t in range(T):
+        left = interpolate(plan.left, t + 1)
+        right = interpolate(plan.right, t + 1)
+        ee.step(left, right)
+        q = joint_qpos(ee.physics)
+        actions[t] = q
+        actions[t, 6], actions[t, 13] = left[2], right[2]
+        flags[t] = task.stage_flags(ee.contacts.geom_pairs(ee.physics))
+    return ExpertEpisode(actions=actions, ee_stage_flags=flags)
