@@ -185,6 +185,9 @@ class AlohaTask:
         self.t = 0
         place_robot_and_objects(self.physics, self.object_pose_for_seed(seed))
         self.physics.data.ctrl[:] = START_ARM_POSE
+        # One 2 ms physics step lets resting objects register their table contacts (at exactly zero
+        # distance MuJoCo reports none), so the first contact graph is the true initial one.
+        self.physics.step(1)
         return self.observe()
 
     def step(self, action: np.ndarray) -> dict[str, Any]:

@@ -195,9 +195,10 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
 
 # Offsets (m) tuned on joint replay with mujoco 4.0.1 (100 seeds each, see tests and the README):
 # cube_dz: mocap height over the cube centre at the grasp; hand_dx: left mocap behind the meet point at
-# the handover (finger overlap); ins_dx / ins_dz: right mocap at the end of the insertion, relative to
+# the handover (finger overlap); hand_dz: left mocap below the meet point (the cube hangs about 1.3 cm
+# under the right mocap in the end-effector rollout, and sags a few mm more in joint replay); ins_dx / ins_dz: right mocap at the end of the insertion, relative to
 # the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower in its gripper).
-P = {"cube_dz": 0.008, "hand_dx": -0.028, "hand_dz": 0.0, "ins_dx": 0.0, "ins_dz": 0.005}
+P = {"cube_dz": 0.008, "hand_dx": -0.028, "hand_dz": -0.022, "ins_dx": 0.0, "ins_dz": 0.005}
 
 PLANS = {"transfer_cube": transfer_cube_plan, "insertion": insertion_plan}
 

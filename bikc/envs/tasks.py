@@ -44,8 +44,10 @@ class TransferCube(AlohaTask):
         right = ("cube", "right_gripper") in touch
         left = ("cube", "left_gripper") in touch
         on_table = ("cube", "table") in touch
+        # "transfer" needs the handover finished: the left gripper holds the cube off the table and the
+        # right one has let go (ACT's check, left touches and no table, already fires while both hold it).
         return np.array(
-            [right, (left or right) and not on_table, left and not on_table], dtype=np.uint8
+            [right, (left or right) and not on_table, left and not right and not on_table], dtype=np.uint8
         )
 
 

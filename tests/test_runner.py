@@ -1,0 +1,51 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bikc.envs.runner import ExpertPolicy, RolloutSpec, evaluate
+
+TASK = {"name": "transfer_cube", "cameras": ["top"], "resolution": [32, 40]}
+
+
+class HoldPolicy:
+    """Keeps the arms where they are: must reach no stage."""
+
+    def reset(self, n):
+        self.n = n
+
+    def act(self, obs):
+        return np.repeat(obs["qpos"][:, None, :], 10, axis=1)
+
+
+class BadShapePolicy(HoldPolicy):
+    def act(self, obs):
+        return np.zeros((obs["qpos"].shape[0], 4, 13))
+
+
+def test_expert_on_two_seeds_with_two_workers(tmp_path):
+    spec = RolloutSpec(task=TASK, seeds=[1_000_000_000, 1_000_000_001], workers=2, batch_size=2,
+                       video_first=1, video_dir=str(tmp_path / "videos"), video_resolution=(48, 64))
+    out = evaluate(ExpertPolicy(TASK), spec)
+    s = out["summary"]
+    assert s["n"] == 2 and s["overall"] == 1.0 and s["cumulative"]["transfer"] == 1.0
+    assert s["latency_ms"] > 0 and 3.0 < s["duration_s"] < 8.0
+    eps = out["episodes"]
+    assert [e["seed"] for e in eps] == spec.seeds
+    assert all(e["success"] and e["steps_to_success"] <= e["steps"] for e in eps)
+    video = tmp_path / "videos" / "rollout_seed1000000000.mp4"
+    assert video.is_file() and video.stat().st_size > 1000 and "video" not in eps[1]
+
+
+def test_a_policy_that_does_nothing_reaches_no_stage():
+    spec = RolloutSpec(task={**TASK, "cameras": []}, seeds=[1_000_000_005, 1_000_000_006, 1_000_000_007],
+                       workers=1, batch_size=2, max_steps=60)
+    s = evaluate(HoldPolicy(), spec)["summary"]
+    assert s["n"] == 3 and s["counts"] == {"grasp": 0, "lift": 0, "transfer": 0} and s["overall"] == 0.0
+    assert s["duration_s"] is None
+
+
+def test_bad_chunk_shape_is_reported():
+    spec = RolloutSpec(task={**TASK, "cameras": []}, seeds=[1_000_000_000], max_steps=5)
+    with pytest.raises(ValueError, match=r"must return \(B=1, H, 14\)"):
+        evaluate(BadShapePolicy(), spec)
