@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from bikc.errors import BikcError, ConfigError
-from bikc.registry import HEADS, NETWORKS, Registry, did_you_mean, validate_dataclass
+from bikc.registry import HEADS, NETWORKS, TASKS, Registry, did_you_mean, validate_dataclass
 
 Stage = Literal["record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report"]
 STAGE_ORDER: tuple[str, ...] = ("record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report")
@@ -37,8 +37,29 @@ def _node(name: str, **fields: Any) -> Any:
 
 @dataclass
 class RunSection:
-    root: str = "runs"  # run folders go to <root>/<method>/<name>
+    root: str = "runs"  # run folders go to <root>/<task>/<method>/<name>
     name: str | None = None  # default: the start time, YYYYmmdd-HHMMSS
+
+
+@dataclass
+class DataSection:
+    """Where the demonstrations come from (the ``record`` stage)."""
+
+    # An existing dataset folder (recorded earlier, or imported with tools/import_aloha.py). When null,
+    # the record stage records scripted demonstrations into <root>/<task>_<cameras>_<HxW>.
+    path: str | None = None
+    root: str = "data"
+    episodes: int = 50
+    episodes_per_shard: int = 10
+    noise: float = 0.0  # std (m) of expert waypoint jitter
+    jpeg_quality: int = 90
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.episodes_per_shard < 1 or self.workers < 1:
+            raise ValueError("data.episodes, data.episodes_per_shard and data.workers must be >= 1")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"data.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
 
 
 @dataclass
@@ -79,6 +100,8 @@ class BikcConfig:
     plugin_dirs: list[str] = field(default_factory=lambda: ["plugins"])
     stages: list[Stage] = field(default_factory=lambda: list(STAGE_ORDER))
     run: RunSection = field(default_factory=RunSection)
+    task: dict[str, Any] = _node("transfer_cube")
+    data: DataSection = field(default_factory=DataSection)
     keypose_predictor: KeyposePredictorSection | None = field(default_factory=KeyposePredictorSection)
     trajectory: TrajectorySection = field(default_factory=TrajectorySection)
 
@@ -97,6 +120,7 @@ class BikcConfig:
 
 # Component nodes inside the whole config, and the registry each one is validated against.
 COMPONENTS: tuple[tuple[str, Registry], ...] = (
+    ("task", TASKS),
     ("keypose_predictor.network", NETWORKS),
     ("keypose_predictor.head", HEADS),
     ("trajectory.network", NETWORKS),
@@ -104,7 +128,7 @@ COMPONENTS: tuple[tuple[str, Registry], ...] = (
 )
 
 # Fragment folders under configs/ and the registry their files are nodes of.
-FRAGMENT_KINDS: dict[str, Registry] = {"head": HEADS, "network": NETWORKS}
+FRAGMENT_KINDS: dict[str, Registry] = {"head": HEADS, "network": NETWORKS, "task": TASKS}
 
 
 # -- reading ------------------------------------------------------------------------------------
@@ -172,6 +196,11 @@ def _set(container: dict, dotted: str, value: Any) -> None:
     node[last] = value
 
 
+def _is_null_section(container: dict, dotted: str) -> bool:
+    head = dotted.split(".")[0]
+    return "." in dotted and container.get(head) is None
+
+
 def validate_component(registry: Registry, node: Any, where: str) -> dict[str, Any]:
     """Validate one component node; return it with every default filled in (name first)."""
     try:
@@ -198,7 +227,7 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
         top = validate_dataclass(BikcConfig, container, where="", what="the run config")
         resolved = dataclasses.asdict(top)
         for path, registry in COMPONENTS:
-            if resolved.get(path.split(".")[0]) is None:
+            if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)
             _set(resolved, path, validate_component(registry, _get(resolved, path), where=path))
     except BikcError as err:

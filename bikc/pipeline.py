@@ -21,15 +21,14 @@ class RunContext:
     cfg: DictConfig
     run_dir: Path
     force: frozenset[str] = frozenset()
+    dataset: Path | None = None  # set by the record stage
 
 
 StageFn = Callable[[RunContext], None]
 
 # Stage name -> implementation. A stage that is listed in STAGE_ORDER but has no implementation yet
 # fails loudly (never a silent success); each lands with the issue that builds it.
-STAGES: dict[str, StageFn] = {}
 PLANNED = {
-    "record": "scripted demonstrations into shards (issue 3)",
     "label": "bimanual keyposes with coordination modes (issue 4)",
     "fit_keypose": "keypose predictor training (issue 5)",
     "fit_trajectory": "trajectory generator training (issue 5)",
@@ -40,7 +39,7 @@ PLANNED = {
 
 def make_run_dir(cfg: DictConfig) -> Path:
     name = cfg.run.name or time.strftime("%Y%m%d-%H%M%S")
-    run_dir = Path(cfg.run.root) / cfg.method / name
+    run_dir = Path(cfg.run.root) / cfg.task.name / cfg.method / name
     run_dir.mkdir(parents=True, exist_ok=True)
     return run_dir
 
@@ -52,6 +51,60 @@ def check_stages(cfg: DictConfig, force: set[str]) -> None:
     missing = sorted(set(force) - set(cfg.stages))
     if missing:
         raise ConfigError(f"--force names stage(s) {missing} that this config does not run (stages: {list(cfg.stages)})")
+
+
+def dataset_dir(cfg: DictConfig) -> Path:
+    """The dataset folder a config trains on: ``data.path``, or one named by the recording settings."""
+    if cfg.data.path:
+        return Path(cfg.data.path)
+    cams = "-".join(cfg.task.cameras) or "state"
+    h, w = cfg.task.resolution
+    return Path(cfg.data.root) / f"{cfg.task.name}_{cams}_{h}x{w}_{cfg.task.render_quality}"
+
+
+def stage_record(ctx: RunContext) -> None:
+    """Record scripted demonstrations (or check the given dataset); resumes and skips when complete."""
+    import json
+
+    from bikc.config import atomic_write_text
+    from bikc.data.record import RecordSpec, record_dataset
+    from bikc.data.shards import verify_dataset
+
+    cfg = ctx.cfg
+    out = dataset_dir(cfg)
+    if cfg.data.path:
+        manifest = verify_dataset(out)
+        log.info("record: using the dataset at %s (%d episodes)", out, manifest["episodes"])
+    else:
+        from tqdm import tqdm
+
+        task = to_plain(cfg.task)
+        spec = RecordSpec(
+            task=task,
+            episodes=cfg.data.episodes,
+            episodes_per_shard=cfg.data.episodes_per_shard,
+            noise=cfg.data.noise,
+            jpeg_quality=cfg.data.jpeg_quality,
+            workers=cfg.data.workers,
+        )
+        with tqdm(total=spec.episodes, desc=f"record {cfg.task.name}", unit="ep") as bar:
+            manifest = record_dataset(spec, out, overwrite="record" in ctx.force, advance=bar.update)
+        log.info(
+            "record: %d episodes in %s (expert success %.1f%% over %d attempts)",
+            manifest["episodes"], out, 100 * manifest["expert_success_rate"], manifest["expert_attempts"],
+        )
+    ctx.dataset = out
+    summary = {k: manifest.get(k) for k in ("task", "episodes", "frames", "expert_success_rate", "expert_attempts")}
+    atomic_write_text(ctx.run_dir / "record.json", json.dumps({"dataset": str(out), **summary}, indent=2) + "\n")
+
+
+def to_plain(node):
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+
+
+STAGES: dict[str, StageFn] = {"record": stage_record}
 
 
 def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:

@@ -6,8 +6,20 @@ plugins: []
 plugin_dirs: [plugins]
 stages: [record, fit_trajectory, evaluate, report]
 run:
-  root: runs
-  name: null
+  root: runs           # run folders: runs/<task>/<method>/<time>
+  name: null           # default: the start time
+task:                  # swap tasks with task=@configs/task/insertion.yaml
+  name: transfer_cube
+  cameras: [top]
+  resolution: [240, 320]   # the paper's DownRes of its 480x640 top camera
+  render_quality: fast     # shadows and multisampling off (same setting for recording and evaluation)
+data:
+  path: null             # an existing dataset (e.g. from tools/import_aloha.py); null: record demos
+  root: data
+  episodes: 50           # the paper trains on 50 scripted demonstrations per task
+  episodes_per_shard: 10
+  noise: 0.0
+  workers: 2
 
 keypose_predictor: null
 

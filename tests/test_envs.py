@@ -144,3 +144,15 @@ def test_gl_missing_stack_names_debian_packages(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
     with pytest.raises(gl.GLError, match="MUJOCO_GL=egl but"):
         gl.ensure_gl()
+
+
+def test_noise_injection_varies_the_demo_and_keeps_it_valid():
+    from bikc.envs.experts import EndEffectorSim, check_seed
+
+    env = make("transfer_cube", cameras=[])
+    base = plan_episode(env, 4).actions
+    noisy = plan_episode(env, 4, noise=0.01).actions
+    again = plan_episode(env, 4, noise=0.01).actions
+    assert np.abs(noisy - base).max() > 1e-3  # the waypoints moved
+    np.testing.assert_array_equal(noisy, again)  # noise is seeded: deterministic per (seed, noise)
+    assert check_seed(env, 4, EndEffectorSim(type(env)), noise=0.01)[1]

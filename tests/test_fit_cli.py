@@ -28,10 +28,26 @@ def test_misspelled_head_hints():
 
 
 def test_unbuilt_stage_fails_loudly_after_saving_config(tmp_path):
-    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1")
+    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1", "stages=[label]")
     assert out.returncode == 2
-    assert "not implemented yet: " in out.stderr
-    assert (tmp_path / "bikc_plus" / "r1" / "config.yaml").is_file()
+    assert "not implemented yet: label" in out.stderr
+    assert (tmp_path / "transfer_cube" / "bikc_plus" / "r1" / "config.yaml").is_file()
+
+
+def test_record_stage_records_then_skips(tmp_path):
+    common = (
+        "--config", "configs/cp.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
+        "stages=[record]", "data.episodes=2", "data.workers=1", "task.resolution=[32,40]",
+    )
+    out = fit(*common, "run.name=a")
+    assert out.returncode == 0, out.stderr
+    data = tmp_path / "data" / "transfer_cube_top_32x40_fast"
+    assert (data / "manifest.json").is_file()
+    assert '"episodes": 2' in (tmp_path / "runs" / "transfer_cube" / "cp" / "a" / "record.json").read_text()
+    mtime = (data / "manifest.json").stat().st_mtime_ns
+    out = fit(*common, "run.name=b")
+    assert out.returncode == 0 and "already complete" in out.stderr
+    assert (data / "manifest.json").stat().st_mtime_ns == mtime  # nothing re-recorded
 
 
 def test_print_config_and_list():

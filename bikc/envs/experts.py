@@ -34,6 +34,7 @@ from bikc.envs.aloha import (
     joint_qpos,
     place_robot_and_objects,
 )
+from bikc.envs.aloha import joint_action_to_ctrl as joint_action_ctrl
 from bikc.envs.rotations import quat_conj, quat_from_axis_angle, quat_mul, quat_rotate, quat_slerp
 
 EXPERT_VERSION = "bikc-expert-1"
@@ -241,3 +242,19 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
         actions[t, 6], actions[t, 13] = left[2], right[2]
         flags[t] = task.stage_flags(ee.contacts.geom_pairs(ee.physics))
     return ExpertEpisode(actions=actions, ee_stage_flags=flags)
+
+
+def check_seed(task: AlohaTask, seed: int, ee: EndEffectorSim, noise: float = 0.0) -> tuple[bool, bool]:
+    """(end-effector rollout succeeded, joint replay succeeded) for one seed, without rendering."""
+    from bikc.envs.metrics import episode_stages
+
+    plan = plan_episode(task, seed, noise=noise, ee=ee)
+    ee_ok = episode_stages(plan.ee_stage_flags, task.cfg.stage_min_steps).success
+    task.reset(seed)
+    flags = []
+    for a in plan.actions:
+        task.physics.data.ctrl[:] = joint_action_ctrl(a)
+        task.physics.step(task.n_substeps)
+        flags.append(task.stage_flags(task.contacts.geom_pairs(task.physics)))
+    joint_ok = episode_stages(np.stack(flags), task.cfg.stage_min_steps).success
+    return ee_ok, joint_ok
