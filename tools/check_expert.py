@@ -22,17 +22,22 @@ _STATE: dict = {}
 
 
 def _init(task: str, noise: float) -> None:
-    import bikc.builtins  # noqa: F401
-    from bikc.envs.experts import EndEffectorSim
-    from bikc.registry import TASKS
+    try:  # an exception escaping a pool initializer makes the pool respawn workers forever
+        import bikc.builtins  # noqa: F401
+        from bikc.envs.experts import EndEffectorSim
+        from bikc.registry import TASKS
 
-    env = TASKS.build({"name": task, "cameras": []})
-    _STATE.update(env=env, ee=EndEffectorSim(type(env)), noise=noise)
+        env = TASKS.build({"name": task, "cameras": []})
+        _STATE.update(env=env, ee=EndEffectorSim(type(env)), noise=noise)
+    except Exception as err:  # noqa: BLE001
+        _STATE["error"] = err
 
 
 def _job(seed: int) -> tuple[int, bool, bool]:
     from bikc.envs.experts import check_seed
 
+    if "error" in _STATE:
+        raise _STATE["error"]
     ee_ok, joint_ok = check_seed(_STATE["env"], seed, _STATE["ee"], _STATE["noise"])
     return seed, ee_ok, joint_ok
 

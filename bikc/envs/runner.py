@@ -170,7 +170,10 @@ def evaluate(policy: Policy, spec: RolloutSpec) -> dict[str, Any]:
 
     if not spec.seeds:
         raise ValueError("no seeds to evaluate")
+    from bikc.envs.gl import ensure_gl
+
     entry, _ = TASKS.validate(spec.task, where="task")
+    ensure_gl()  # fail once here; spawned workers inherit the chosen MUJOCO_GL
     workers = max(1, min(spec.workers, len(spec.seeds)))
     parts = [spec.seeds[i::workers] for i in range(workers)]
     start = time.time()
