@@ -1,0 +1,1 @@
+"""Episode shards (webdataset), the demonstration recorder, ALOHA HDF5 import/export."""

@@ -1,0 +1,317 @@
+"""Record scripted demonstrations into episode shards, in parallel worker processes, resumably.
+
+Seeds: shard ``i`` draws its candidate seeds from its own block ``[i * SEED_BLOCK, (i + 1) * SEED_BLOCK)``
+and keeps the first successful ones in seed order, so a shard's content does not depend on the number of
+workers, and a rerun rebuilds exactly the shards that are missing. Demonstration seeds stay below
+``EVAL_SEED_BASE``; evaluation seeds start there, so the two never overlap.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bikc.data.shards import (
+    FORMAT_VERSION,
+    MANIFEST,
+    DataError,
+    Episode,
+    encode_jpeg,
+    read_manifest,
+    shard_name,
+    sha256_file,
+    write_manifest,
+    write_shard,
+)
+
+log = logging.getLogger(__name__)
+
+SEED_BLOCK = 100_000  # candidate seeds per shard
+EVAL_SEED_BASE = 1_000_000_000  # evaluation seeds are EVAL_SEED_BASE + i; demo seeds stay below
+
+
+def eval_seeds(n: int, offset: int = 0) -> list[int]:
+    """The evaluation seeds: disjoint from every demonstration seed by construction."""
+    return [EVAL_SEED_BASE + offset + i for i in range(n)]
+
+
+def check_seeds_disjoint(eval_seed_list, manifest: dict[str, Any]) -> None:
+    demo = {s for row in manifest.get("shards", []) for s in row.get("seeds", [])}
+    overlap = sorted(demo.intersection(eval_seed_list))
+    if overlap:
+        raise DataError(f"evaluation seeds {overlap[:5]} were used to record demonstrations; pick others")
+
+
+@dataclass
+class RecordSpec:
+    task: dict[str, Any]  # task node: {name: transfer_cube, cameras: [...], resolution: [...], ...}
+    episodes: int = 50
+    episodes_per_shard: int = 10
+    noise: float = 0.0  # std (m) of waypoint jitter for demo diversity
+    jpeg_quality: int = 90
+    workers: int = 1
+
+    def shard_sizes(self) -> list[int]:
+        full, rest = divmod(self.episodes, self.episodes_per_shard)
+        return [self.episodes_per_shard] * full + ([rest] if rest else [])
+
+
+# -- one episode (runs in a worker) -------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(task_node: dict[str, Any]) -> None:
+    """Build this worker's env. A failure is kept and raised by the first job: an exception escaping a
+    pool initializer would make the pool respawn workers forever instead of reporting it."""
+    try:
+        import bikc.builtins  # noqa: F401  - registers the tasks in this (spawned) process
+        from bikc.envs.experts import EndEffectorSim
+        from bikc.registry import TASKS
+
+        env = TASKS.build(task_node, where="task")
+        _WORKER["env"] = env
+        _WORKER["ee"] = EndEffectorSim(type(env), render_quality=env.cfg.render_quality)
+    except Exception as err:  # noqa: BLE001
+        _WORKER["error"] = err
+
+
+def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, ee=None) -> tuple[Episode, bool]:
+    """Plan the expert in end-effector space, replay it in joint space, record what the replay saw."""
+    from bikc.envs.experts import EXPERT_VERSION, plan_episode
+    from bikc.envs.metrics import episode_stages
+
+    plan = plan_episode(env, seed, noise=noise, ee=ee)
+    obs = env.reset(seed)
+    T = len(plan.actions)
+    keys = ("qpos", "qvel", "object_state", "contacts", "stages")
+    arrays = {k: [] for k in keys}
+    frames: dict[str, list[bytes]] = {c: [] for c in env.cfg.cameras}
+    for t in range(T):
+        for k in keys:
+            arrays[k].append(obs[k])
+        for c in env.cfg.cameras:
+            frames[c].append(encode_jpeg(obs["images"][c], jpeg_quality))
+        obs = env.step(plan.actions[t])
+    stacked = {k: np.stack(v) for k, v in arrays.items()}
+    stacked["action"] = plan.actions.astype(np.float32)
+    # Success judged on the states after each action (o_1 .. o_T), the final state included.
+    after = np.concatenate([stacked["stages"][1:], obs["stages"][None]], axis=0)
+    result = episode_stages(after, env.cfg.stage_min_steps)
+    meta = {
+        "task": env.name,
+        "seed": int(seed),
+        "fps": 50,
+        "episode_len": T,
+        "cameras": list(env.cfg.cameras),
+        "resolution": list(env.cfg.resolution),
+        "render_quality": env.cfg.render_quality,
+        "jpeg_quality": int(jpeg_quality),
+        "success": bool(result.success),
+        "stages": list(env.stages),
+        "stages_reached": result.reached,
+        "stages_first_step": result.first_step,
+        "entities": list(env.entities),
+        "contact_pairs": [list(p) for p in env.contacts.pairs],
+        "source": "scripted",
+        "expert_version": EXPERT_VERSION,
+        "noise": float(noise),
+        "mujoco": _mujoco_version(),
+    }
+    key = f"{env.name}_{seed:09d}"
+    return Episode(key=key, arrays=stacked, frames=frames, meta=meta), bool(result.success)
+
+
+def _mujoco_version() -> str:
+    import mujoco
+
+    return mujoco.__version__
+
+
+def _record_job(args: tuple[int, float, int]) -> tuple[int, Episode | None, bool]:
+    seed, noise, quality = args
+    if "error" in _WORKER:
+        raise _WORKER["error"]
+    ep, ok = record_episode(_WORKER["env"], seed, noise, quality, ee=_WORKER["ee"])
+    return seed, (ep if ok else None), ok
+
+
+# -- the whole dataset --------------------------------------------------------------------------
+def check_out_dir(out: Path, overwrite: bool) -> dict[str, Any] | None:
+    """Refuse a non-empty folder that is not a resumable recording of the same spec."""
+    if not out.exists():
+        return None
+    if not out.is_dir():
+        raise DataError(f"--out {out} exists and is not a folder")
+    entries = [p for p in out.iterdir() if not p.name.startswith(".")]
+    if not entries:
+        return None
+    if overwrite:
+        for p in entries:
+            if p.is_file() and (p.suffix in (".tar", ".json", ".partial") or p.name.endswith(".tar.partial")):
+                p.unlink()
+        return None
+    state = out / ".record.json"
+    if state.is_file():
+        import json
+
+        return json.loads(state.read_text())
+    raise DataError(
+        f"--out {out} is not empty ({len(entries)} entries) and holds no unfinished recording; "
+        f"choose an empty folder or pass --overwrite to replace its shards"
+    )
+
+
+def record_dataset(
+    spec: RecordSpec,
+    out: str | Path,
+    overwrite: bool = False,
+    advance: Callable[[int], object] | None = None,
+) -> dict[str, Any]:
+    """Record ``spec.episodes`` successful demonstrations into ``out``; resume an interrupted run.
+
+    ``advance(n)`` is called as episodes are kept (with the resumed count first), for progress bars.
+    """
+    advance = advance or (lambda n: None)
+    import json
+
+    from bikc.config import atomic_write_text
+
+    import dataclasses
+
+    import bikc.builtins  # noqa: F401
+    from bikc.registry import TASKS
+
+    out = Path(out)
+    entry, task_cfg = TASKS.validate(spec.task, where="task")
+    spec.task = {"name": entry.name, **dataclasses.asdict(task_cfg)}  # every setting, defaults included
+    spec_dict = {
+        "task": spec.task,
+        "episodes": spec.episodes,
+        "episodes_per_shard": spec.episodes_per_shard,
+        "noise": spec.noise,
+        "jpeg_quality": spec.jpeg_quality,
+        "format_version": FORMAT_VERSION,
+    }
+    if (out / MANIFEST).is_file() and not overwrite:
+        manifest = read_manifest(out)
+        if manifest.get("spec") == spec_dict:
+            log.info("%s is already complete (%d episodes); nothing to record", out, manifest["episodes"])
+            advance(manifest["episodes"])
+            return manifest
+        old = manifest.get("spec") or {}
+        diff = {k: (old.get(k), v) for k, v in spec_dict.items() if old.get(k) != v}
+        raise DataError(
+            f"--out {out} holds a finished recording with other settings (recorded, asked: {diff}); "
+            f"choose another folder or pass --overwrite to replace it"
+        )
+    previous = check_out_dir(out, overwrite)
+    if previous is not None and previous.get("spec") != spec_dict:
+        raise DataError(
+            f"--out {out} holds an unfinished recording with other settings ({previous.get('spec')}); "
+            f"rerun with those settings to resume, or pass --overwrite"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / ".record.json", json.dumps({"spec": spec_dict}, sort_keys=True))
+
+    sizes = spec.shard_sizes()
+    rows: list[dict[str, Any] | None] = [None] * len(sizes)
+    attempts = successes = 0
+    todo = []
+    for i, n in enumerate(sizes):
+        row_path = out / f".{shard_name(i)}.json"
+        if (out / shard_name(i)).is_file() and row_path.is_file():
+            row = json.loads(row_path.read_text())
+            if row.get("sha256") == sha256_file(out / shard_name(i)):
+                rows[i] = row
+                attempts += row.get("attempts", row["episodes"])
+                successes += row["episodes"]
+                continue
+        todo.append(i)
+    done_eps = sum(r["episodes"] for r in rows if r)
+    if done_eps:
+        log.info("resuming: %d of %d shards already complete", len(sizes) - len(todo), len(sizes))
+    advance(done_eps)
+    start = time.time()
+    with _pool(spec) as run:
+        for i in todo:
+            episodes, tried = _collect_shard(run, i, sizes[i], spec, lambda: advance(1))
+            row = write_shard(out / shard_name(i), episodes)
+            row["attempts"] = tried
+            atomic_write_text(out / f".{shard_name(i)}.json", json.dumps(row, sort_keys=True))
+            rows[i] = row
+            attempts += tried
+            successes += len(episodes)
+    elapsed = time.time() - start
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "task": spec.task["name"],
+        "spec": spec_dict,
+        "episodes": sum(r["episodes"] for r in rows),
+        "frames": sum(r["frames"] for r in rows),
+        "shards": rows,
+        "expert_attempts": attempts,
+        "expert_success_rate": successes / attempts if attempts else None,
+        "source": "scripted",
+        "record_seconds": round(elapsed, 2),
+    }
+    write_manifest(out, manifest)
+    for p in out.glob(".shard-*.json"):
+        p.unlink()
+    (out / ".record.json").unlink(missing_ok=True)
+    return manifest
+
+
+class _pool:
+    """A spawn-context process pool (each worker builds its own env and GL context), or in-process."""
+
+    def __init__(self, spec: RecordSpec) -> None:
+        self.spec = spec
+        self.pool = None
+
+    def __enter__(self) -> Callable[[list[tuple[int, float, int]]], Iterator]:
+        from bikc.envs.gl import ensure_gl
+
+        ensure_gl()  # fail here, once, and let the spawned workers inherit the chosen MUJOCO_GL
+        if self.spec.workers > 1:
+            ctx = mp.get_context("spawn")
+            self.pool = ctx.Pool(self.spec.workers, initializer=_worker_init, initargs=(self.spec.task,))
+            return lambda jobs: self.pool.imap(_record_job, jobs)
+        _worker_init(self.spec.task)
+        if "error" in _WORKER:
+            raise _WORKER.pop("error")
+        return lambda jobs: map(_record_job, jobs)
+
+    def __exit__(self, *exc: object) -> None:
+        if self.pool is not None:
+            if exc[0] is None:
+                self.pool.close()
+            else:
+                self.pool.terminate()
+            self.pool.join()
+
+
+def _collect_shard(run, index: int, needed: int, spec: RecordSpec, tick) -> tuple[list[Episode], int]:
+    """The first ``needed`` successful episodes of shard ``index``'s seed block, in seed order."""
+    base = index * SEED_BLOCK
+    kept: list[Episode] = []
+    tried = 0
+    next_seed = base
+    while len(kept) < needed:
+        batch = max(needed - len(kept), spec.workers)
+        if next_seed + batch > base + SEED_BLOCK:
+            raise DataError(f"shard {index}: the expert failed on too many seeds of its block; check the task setup")
+        jobs = [(s, spec.noise, spec.jpeg_quality) for s in range(next_seed, next_seed + batch)]
+        next_seed += batch
+        for _seed, ep, ok in run(jobs):
+            tried += 1
+            if ok and len(kept) < needed:
+                kept.append(ep)
+                tick()
+    return kept, tried
