@@ -25,8 +25,8 @@ from bikc.data.shards import (
     Episode,
     encode_jpeg,
     read_manifest,
-    shard_name,
     sha256_file,
+    shard_name,
     write_manifest,
     write_shard,
 )
@@ -179,13 +179,11 @@ def record_dataset(
     ``advance(n)`` is called as episodes are kept (with the resumed count first), for progress bars.
     """
     advance = advance or (lambda n: None)
+    import dataclasses
     import json
 
-    from bikc.config import atomic_write_text
-
-    import dataclasses
-
     import bikc.builtins  # noqa: F401
+    from bikc.config import atomic_write_text
     from bikc.registry import TASKS
 
     out = Path(out)
@@ -224,7 +222,7 @@ def record_dataset(
     rows: list[dict[str, Any] | None] = [None] * len(sizes)
     attempts = successes = 0
     todo = []
-    for i, n in enumerate(sizes):
+    for i in range(len(sizes)):
         row_path = out / f".{shard_name(i)}.json"
         if (out / shard_name(i)).is_file() and row_path.is_file():
             row = json.loads(row_path.read_text())
