@@ -1,0 +1,169 @@
+"""Label a dataset with bimanual keyposes: the three stages per episode, written as a sidecar.
+
+The sidecar ``<dataset>/keyposes/<name>.json`` is keyed by episode id and never touches the demo
+shards, so relabelling with other thresholds or another identifier is cheap and safe.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bikc.config import atomic_write_text
+from bikc.data.shards import DataError, Episode, read_episodes, read_manifest
+from bikc.keyposes.coordination import identify_coordination
+from bikc.keyposes.identifiers import IdentifyContext
+from bikc.keyposes.kinematics import ArmKinematics
+from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
+from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
+
+SIDECAR_VERSION = 1
+
+
+def _node(name: str, **kw: Any) -> Any:
+    return field(default_factory=lambda: {"name": name, **kw})
+
+
+@dataclass
+class KeyposeSection:
+    """Keypose identification settings (config section ``keyposes``; per-task presets in
+    configs/keyposes/<task>.yaml)."""
+
+    rules: list[dict[str, Any]] = field(
+        default_factory=lambda: [{"name": "gripper_event"}, {"name": "ee_stall"}]
+    )
+    min_gap: int = 10  # steps between two keyposes of one arm
+    identifier: dict[str, Any] = _node("sim_contact")
+    merge: dict[str, Any] = _node("coordination")
+    principles: list[int] = field(default_factory=lambda: [1, 2, 3])
+    handover_max_gap: int = 25  # steps with no holder allowed inside a handover (principle 2)
+    fill_gap: int = 5  # coordination gaps this short are closed (contact flicker)
+    objects: list[str] = field(default_factory=list)  # for the VLM prompt; default: the episode's entities
+    surfaces: list[str] = field(default_factory=lambda: ["table"])
+    name: str | None = None  # sidecar name; default "<identifier>-<merge>"
+
+    def __post_init__(self) -> None:
+        if self.min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
+            raise ValueError("min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
+        bad = [p for p in self.principles if p not in (1, 2, 3)]
+        if bad:
+            raise ValueError(f"principles are 1, 2 and 3; got {bad}")
+
+    def sidecar_name(self) -> str:
+        return self.name or f"{self.identifier['name']}-{self.merge['name']}"
+
+
+def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:
+    """Validate the section and its component nodes (rules, identifier, merge)."""
+    from bikc.registry import validate_dataclass
+
+    section = node if isinstance(node, KeyposeSection) else validate_dataclass(KeyposeSection, node, "keyposes", "the keyposes section")
+    for i, rule in enumerate(section.rules):
+        KEYPOSE_RULES.validate(rule, where=f"keyposes.rules[{i}]")
+    MODE_IDENTIFIERS.validate(section.identifier, where="keyposes.identifier")
+    MERGE_STRATEGIES.validate(section.merge, where="keyposes.merge")
+    return section
+
+
+class Labeller:
+    """Runs stages 1-3 on episodes with one set of settings."""
+
+    def __init__(self, section: KeyposeSection, cache_dir: Path | None = None) -> None:
+        self.section = validate_section(section)
+        self.rules = [KEYPOSE_RULES.build(r, where=f"keyposes.rules[{i}]") for i, r in enumerate(self.section.rules)]
+        self.identifier = MODE_IDENTIFIERS.build(self.section.identifier, where="keyposes.identifier")
+        self.merge = MERGE_STRATEGIES.build(self.section.merge, where="keyposes.merge")
+        self.cache_dir = cache_dir
+        self.kinematics = ArmKinematics()
+
+    def label(self, ep: Episode) -> dict[str, Any]:
+        s = self.section
+        sig = EpisodeSignals(ep.arrays["action"], ep.arrays["qpos"], ep.meta.get("fps", 50), self.kinematics)
+        raw = arm_keyposes(self.rules, sig, s.min_gap)
+        task = {"name": ep.meta.get("task"), "objects": s.objects, "surfaces": s.surfaces, "entities": ep.meta.get("entities")}
+        seq = self.identifier(ep, IdentifyContext(signals=sig, cache_dir=self.cache_dir, task=task))
+        if seq.length != sig.length:
+            raise DataError(f"episode {ep.key}: the identifier gave {seq.length} contact graphs for {sig.length} steps")
+        coord = identify_coordination(seq, s.principles, s.handover_max_gap, s.fill_gap)
+        merged = self.merge(raw, coord.mask, ep.arrays["qpos"])
+        warnings = []
+        for arm, steps in raw.items():
+            if len(steps) <= 2:
+                warnings.append(f"{arm} arm has no keypose besides the first and last step")
+        if not coord.mask.any():
+            warnings.append("no coordination interval found")
+        return {
+            **merged.as_dict(),
+            "arm_steps_raw": raw,
+            "coordination": {"spans": coord.spans(), "intervals": [iv.as_dict() for iv in coord.intervals],
+                             "fraction": float(coord.mask.mean())},
+            "contacts": contact_timeline(seq),
+            "length": sig.length,
+            "warnings": warnings,
+        }
+
+
+def contact_timeline(seq) -> list[dict[str, Any]]:
+    """Each edge that ever appears, with the inclusive step runs during which it holds."""
+    from bikc.keyposes.coordination import runs
+
+    out = []
+    for k, pair in enumerate(seq.pairs):
+        r = runs(seq.graph[:, k])
+        if r:
+            out.append({"edge": list(pair), "runs": [[int(a), int(b)] for a, b in r]})
+    return out
+
+
+def summarize(labels: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    counts = [len(v["steps"]) for v in labels.values()]
+    return {
+        "episodes": len(labels),
+        "keyposes_min": int(min(counts)) if counts else 0,
+        "keyposes_mean": float(np.mean(counts)) if counts else 0.0,
+        "keyposes_max": int(max(counts)) if counts else 0,
+        "coordination_fraction": float(np.mean([v["coordination"]["fraction"] for v in labels.values()])) if labels else 0.0,
+        "episodes_with_warnings": sum(1 for v in labels.values() if v["warnings"]),
+    }
+
+
+def sidecar_path(folder: str | Path, name: str) -> Path:
+    return Path(folder) / "keyposes" / f"{name}.json"
+
+
+def label_dataset(folder: str | Path, section: KeyposeSection, advance: Callable[[int], object] | None = None) -> tuple[Path, dict]:
+    """Label every episode of a dataset; write the sidecar atomically; return (path, summary)."""
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    labeller = Labeller(section, cache_dir=folder / "keyposes" / "vlm_cache")
+    labels: dict[str, dict[str, Any]] = {}
+    for ep in read_episodes(folder):
+        labels[ep.key] = labeller.label(ep)
+        if advance:
+            advance(1)
+    summary = summarize(labels)
+    doc = {
+        "format_version": SIDECAR_VERSION,
+        "settings": dataclasses.asdict(labeller.section),
+        "dataset": {"task": manifest.get("task"), "episodes": manifest.get("episodes"),
+                    "shards": [r["sha256"] for r in manifest.get("shards", [])]},
+        "summary": summary,
+        "episodes": labels,
+    }
+    path = sidecar_path(folder, labeller.section.sidecar_name())
+    atomic_write_text(path, json.dumps(doc) + "\n")
+    return path, summary
+
+
+def read_sidecar(folder: str | Path, name: str) -> dict[str, Any]:
+    path = sidecar_path(folder, name)
+    if not path.is_file():
+        have = sorted(p.stem for p in path.parent.glob("*.json")) if path.parent.is_dir() else []
+        raise DataError(f"no keypose labels '{name}' for {folder} (have: {have or 'none'}); run tools/label_keyposes.py")
+    return json.loads(path.read_text())

@@ -1,0 +1,90 @@
+"""Stage 3 (paper Sec. IV-B, Fig. 2(b)): per-arm keyposes and coordination modes -> bimanual keyposes.
+
+Output per episode: keypose steps t_j, keyposes k_j (the 14-D joint vector, paper: k_j = q_{t_j}) and
+modes m_j (1: both arms must reach k_j; 0: either arm reaching its half completes the sub-stage).
+
+* ``coordination`` (BiKC+): a keypose of one arm inside a coordination interval makes the other arm's
+  state at that step a keypose too; outside, the other arm keeps heading for its own next keypose, so
+  k_j holds that arm's joints at its next keypose step. m_j = the mode at t_j.
+* ``union`` (BiKC): the union of both arms' keypose steps, each k_j = q_{t_j} for both arms, and every
+  keypose synchronizes both arms (m_j = 1), as BiKC imposes a keypose on the idle arm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bikc.keyposes.kinematics import ARM_SLICE
+from bikc.registry import MERGE_STRATEGIES
+
+
+@dataclass
+class BimanualKeyposes:
+    steps: list[int]  # t_j, strictly increasing, t_0 = 0 and t_{J-1} = T - 1
+    keyposes: np.ndarray  # (J, 14)
+    modes: list[int]  # m_j in {0, 1}
+    arm_steps: dict[str, list[int]]  # per-arm keypose steps after synchronization
+
+    def as_dict(self) -> dict:
+        return {
+            "steps": [int(s) for s in self.steps],
+            "keyposes": np.asarray(self.keyposes, dtype=np.float64).round(6).tolist(),
+            "modes": [int(m) for m in self.modes],
+            "arm_steps": {k: [int(s) for s in v] for k, v in self.arm_steps.items()},
+        }
+
+
+def _next_at_or_after(steps: list[int], t: int) -> int:
+    for s in steps:
+        if s >= t:
+            return s
+    return steps[-1]
+
+
+@dataclass
+class CoordinationMergeConfig:
+    pass
+
+
+@MERGE_STRATEGIES.register("coordination", config=CoordinationMergeConfig)
+class CoordinationMerge:
+    """BiKC+'s coordination-driven merging."""
+
+    def __init__(self, cfg: CoordinationMergeConfig | None = None, **_: object) -> None:
+        self.cfg = cfg
+
+    def __call__(self, arm_steps: dict[str, list[int]], coordination: np.ndarray, qpos: np.ndarray) -> BimanualKeyposes:
+        coordination = np.asarray(coordination, dtype=bool)
+        left, right = set(arm_steps["left"]), set(arm_steps["right"])
+        # In coordination mode, one arm's keypose is the other arm's keypose too.
+        left |= {t for t in arm_steps["right"] if coordination[t]}
+        right |= {t for t in arm_steps["left"] if coordination[t]}
+        synced = {"left": sorted(left), "right": sorted(right)}
+        steps = sorted(left | right)
+        keyposes = np.zeros((len(steps), qpos.shape[1]), dtype=np.float64)
+        for j, t in enumerate(steps):
+            for arm in ("left", "right"):
+                # Outside coordination an arm without a keypose here keeps heading for its next one.
+                keyposes[j, ARM_SLICE[arm]] = qpos[_next_at_or_after(synced[arm], t), ARM_SLICE[arm]]
+        modes = [int(coordination[t]) for t in steps]
+        return BimanualKeyposes(steps=steps, keyposes=keyposes, modes=modes, arm_steps=synced)
+
+
+@dataclass
+class UnionMergeConfig:
+    pass
+
+
+@MERGE_STRATEGIES.register("union", config=UnionMergeConfig)
+class UnionMerge:
+    """BiKC's straightforward merging: the union of both arms' keypose steps."""
+
+    def __init__(self, cfg: UnionMergeConfig | None = None, **_: object) -> None:
+        self.cfg = cfg
+
+    def __call__(self, arm_steps: dict[str, list[int]], coordination: np.ndarray, qpos: np.ndarray) -> BimanualKeyposes:
+        steps = sorted(set(arm_steps["left"]) | set(arm_steps["right"]))
+        keyposes = np.asarray(qpos, dtype=np.float64)[steps]
+        return BimanualKeyposes(steps=steps, keyposes=keyposes, modes=[1] * len(steps), arm_steps={"left": steps, "right": steps})
