@@ -25,7 +25,18 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from bikc.errors import BikcError, ConfigError
-from bikc.registry import HEADS, NETWORKS, TASKS, Registry, did_you_mean, validate_dataclass
+from bikc.keyposes.settings import KeyposeSection
+from bikc.registry import (
+    HEADS,
+    KEYPOSE_RULES,
+    MERGE_STRATEGIES,
+    MODE_IDENTIFIERS,
+    NETWORKS,
+    TASKS,
+    Registry,
+    did_you_mean,
+    validate_dataclass,
+)
 
 Stage = Literal["record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report"]
 STAGE_ORDER: tuple[str, ...] = ("record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report")
@@ -102,6 +113,7 @@ class BikcConfig:
     run: RunSection = field(default_factory=RunSection)
     task: dict[str, Any] = _node("transfer_cube")
     data: DataSection = field(default_factory=DataSection)
+    keyposes: KeyposeSection | None = field(default_factory=KeyposeSection)
     keypose_predictor: KeyposePredictorSection | None = field(default_factory=KeyposePredictorSection)
     trajectory: TrajectorySection = field(default_factory=TrajectorySection)
 
@@ -116,11 +128,16 @@ class BikcConfig:
             raise ValueError("trajectory.keypose is 'next' but keypose_predictor is null: give it a predictor")
         if not uses_keyposes and "fit_keypose" in self.stages:
             raise ValueError("a flat policy (trajectory.keypose: none) has no fit_keypose stage; remove it")
+        if self.keyposes is None and ("label" in self.stages or uses_keyposes):
+            raise ValueError("keyposes is null but the config labels or uses keyposes; give it a keyposes section")
 
 
 # Component nodes inside the whole config, and the registry each one is validated against.
 COMPONENTS: tuple[tuple[str, Registry], ...] = (
     ("task", TASKS),
+    ("keyposes.rules[]", KEYPOSE_RULES),
+    ("keyposes.identifier", MODE_IDENTIFIERS),
+    ("keyposes.merge", MERGE_STRATEGIES),
     ("keypose_predictor.network", NETWORKS),
     ("keypose_predictor.head", HEADS),
     ("trajectory.network", NETWORKS),
@@ -129,6 +146,8 @@ COMPONENTS: tuple[tuple[str, Registry], ...] = (
 
 # Fragment folders under configs/ and the registry their files are nodes of.
 FRAGMENT_KINDS: dict[str, Registry] = {"head": HEADS, "network": NETWORKS, "task": TASKS}
+# Fragment folders that hold a whole config section (validated against its dataclass and components).
+SECTION_FRAGMENTS: dict[str, str] = {"keyposes": "keyposes"}
 
 
 # -- reading ------------------------------------------------------------------------------------
@@ -229,6 +248,11 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)
+            if path.endswith("[]"):
+                base = path[:-2]
+                nodes = _get(resolved, base) or []
+                _set(resolved, base, [validate_component(registry, n, where=f"{base}[{i}]") for i, n in enumerate(nodes)])
+                continue
             _set(resolved, path, validate_component(registry, _get(resolved, path), where=path))
     except BikcError as err:
         raise type(err)(f"{source}: {err}") from None
@@ -256,12 +280,21 @@ def raw_plugins(path: str | Path, overrides: Sequence[str] = ()) -> tuple[list[s
 
 def validate_fragment(path: str | Path) -> dict[str, Any]:
     """Validate a fragment file under configs/<kind>/ against the registry of that kind."""
+    import bikc.builtins  # noqa: F401
     path = Path(path)
     kind = path.parent.name
+    if kind in SECTION_FRAGMENTS:
+        from bikc.keyposes.label import validate_section
+
+        node = OmegaConf.to_container(read_yaml(path, "fragment file"))
+        try:
+            return dataclasses.asdict(validate_section(node))
+        except BikcError as err:
+            raise type(err)(f"{path}: {err}") from None
     if kind not in FRAGMENT_KINDS:
         raise ConfigError(
             f"fragment {path}: folder '{kind}' names no component kind{did_you_mean(kind, FRAGMENT_KINDS)} "
-            f"(known: {', '.join(FRAGMENT_KINDS)})"
+            f"(known: {', '.join([*FRAGMENT_KINDS, *SECTION_FRAGMENTS])})"
         )
     return validate_component(FRAGMENT_KINDS[kind], OmegaConf.to_container(read_yaml(path, "fragment file")), str(path))
 

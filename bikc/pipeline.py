@@ -29,7 +29,6 @@ StageFn = Callable[[RunContext], None]
 # Stage name -> implementation. A stage that is listed in STAGE_ORDER but has no implementation yet
 # fails loudly (never a silent success); each lands with the issue that builds it.
 PLANNED = {
-    "label": "bimanual keyposes with coordination modes (issue 4)",
     "fit_keypose": "keypose predictor training (issue 5)",
     "fit_trajectory": "trajectory generator training (issue 5)",
     "evaluate": "closed-loop evaluation (issue 6)",
@@ -104,7 +103,46 @@ def to_plain(node):
     return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
 
 
-STAGES: dict[str, StageFn] = {"record": stage_record}
+def stage_label(ctx: RunContext) -> None:
+    """Label the dataset with keyposes (a sidecar); skipped when labels with these settings exist."""
+    import json
+
+    from bikc.config import atomic_write_text
+    from bikc.data.shards import read_manifest
+    from bikc.keyposes.label import label_dataset, read_sidecar, sidecar_path, validate_section
+
+    cfg = ctx.cfg
+    folder = ctx.dataset or dataset_dir(cfg)
+    section = validate_section(to_plain(cfg.keyposes))
+    name = section.sidecar_name()
+    path = sidecar_path(folder, name)
+    manifest = read_manifest(folder)
+    shards = [r["sha256"] for r in manifest.get("shards", [])]
+    import dataclasses
+
+    if path.is_file() and "label" not in ctx.force:
+        old = read_sidecar(folder, name)
+        if old.get("settings") == dataclasses.asdict(section) and old.get("dataset", {}).get("shards") == shards:
+            log.info("label: %s is up to date; skipping (--force label to redo)", path)
+            summary = old["summary"]
+        else:
+            path = None
+    else:
+        path = None
+    if path is None:
+        from tqdm import tqdm
+
+        with tqdm(total=manifest["episodes"], desc="label keyposes", unit="ep") as bar:
+            path, summary = label_dataset(folder, section, advance=bar.update)
+        log.info(
+            "label: keyposes per episode min %d / mean %.1f / max %d; %.1f%% of steps in coordination -> %s",
+            summary["keyposes_min"], summary["keyposes_mean"], summary["keyposes_max"],
+            100 * summary["coordination_fraction"], path,
+        )
+    atomic_write_text(ctx.run_dir / "label.json", json.dumps({"labels": str(path), **summary}, indent=2) + "\n")
+
+
+STAGES: dict[str, StageFn] = {"record": stage_record, "label": stage_label}
 
 
 def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:

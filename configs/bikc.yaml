@@ -21,6 +21,19 @@ data:
   noise: 0.0
   workers: 2
 
+keyposes:              # paper Sec. IV-B; per-task presets: keyposes=@configs/keyposes/insertion.yaml
+  rules:
+    - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}
+    - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
+  min_gap: 10
+  identifier: {name: sim_contact}   # or vlm (a chat-completions endpoint), or gripper (proprioceptive)
+  merge: {name: union}              # BiKC: the union of both arms' keypose steps
+  principles: [1, 2, 3]
+  handover_max_gap: 25
+  fill_gap: 5
+  objects: [cube]
+  surfaces: [table]
+
 keypose_predictor:
   network: {name: mlp, hidden_dims: [256, 256, 256]}  # paper: 1-D UNet (lands with issue 5)
   head: {name: regression}

@@ -24,6 +24,19 @@ data:
   noise: 0.0
   workers: 2
 
+keyposes:              # paper Sec. IV-B; per-task presets: keyposes=@configs/keyposes/insertion.yaml
+  rules:
+    - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}
+    - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
+  min_gap: 10
+  identifier: {name: sim_contact}   # or vlm (a chat-completions endpoint), or gripper (proprioceptive)
+  merge: {name: coordination}       # BiKC+'s coordination-driven merging
+  principles: [1, 2, 3]
+  handover_max_gap: 25
+  fill_gap: 5
+  objects: [cube]
+  surfaces: [table]
+
 keypose_predictor:
   # The paper uses a 1-D UNet for both levels (Sec. IV-E); it lands with the learning stack (issue 5).
   # Until then the small conditional MLP is the only registered network.

@@ -21,6 +21,8 @@ data:
   noise: 0.0
   workers: 2
 
+keyposes: null         # flat policy: no keyposes
+
 keypose_predictor: null
 
 trajectory:

@@ -28,26 +28,30 @@ def test_misspelled_head_hints():
 
 
 def test_unbuilt_stage_fails_loudly_after_saving_config(tmp_path):
-    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1", "stages=[label]")
+    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1", "stages=[fit_keypose]")
     assert out.returncode == 2
-    assert "not implemented yet: label" in out.stderr
+    assert "not implemented yet: fit_keypose" in out.stderr
     assert (tmp_path / "transfer_cube" / "bikc_plus" / "r1" / "config.yaml").is_file()
 
 
-def test_record_stage_records_then_skips(tmp_path):
+def test_record_and_label_stages_run_then_skip(tmp_path):
     common = (
-        "--config", "configs/cp.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
-        "stages=[record]", "data.episodes=2", "data.workers=1", "task.resolution=[32,40]",
+        "--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
+        "stages=[record, label]", "data.episodes=2", "data.workers=1", "task.resolution=[32,40]",
     )
     out = fit(*common, "run.name=a")
     assert out.returncode == 0, out.stderr
     data = tmp_path / "data" / "transfer_cube_top_32x40_fast"
-    assert (data / "manifest.json").is_file()
-    assert '"episodes": 2' in (tmp_path / "runs" / "transfer_cube" / "cp" / "a" / "record.json").read_text()
+    assert (data / "manifest.json").is_file() and (data / "keyposes" / "sim_contact-coordination.json").is_file()
+    run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "a"
+    assert '"episodes": 2' in (run / "record.json").read_text() and "keyposes_mean" in (run / "label.json").read_text()
     mtime = (data / "manifest.json").stat().st_mtime_ns
     out = fit(*common, "run.name=b")
-    assert out.returncode == 0 and "already complete" in out.stderr
+    assert out.returncode == 0 and "already complete" in out.stderr and "up to date; skipping" in out.stderr
     assert (data / "manifest.json").stat().st_mtime_ns == mtime  # nothing re-recorded
+    out = fit(*common, "run.name=c", "keyposes.min_gap=20")  # other settings: relabelled, demos untouched
+    assert out.returncode == 0 and "up to date" not in out.stderr
+    assert (data / "manifest.json").stat().st_mtime_ns == mtime
 
 
 def test_print_config_and_list():

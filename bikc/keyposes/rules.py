@@ -107,7 +107,7 @@ class EEStallConfig:
     source: Literal["action", "qpos"] = "action"
     smooth_window: int = 5
     speed_threshold: float = 0.02  # m/s
-    min_moving_steps: int = 10  # the arm must have moved this long before a stall counts
+    min_moving_steps: int = 20  # the arm must have moved this long before a stall counts (skips the start-up settle)
 
 
 @KEYPOSE_RULES.register("ee_stall", config=EEStallConfig)

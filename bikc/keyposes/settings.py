@@ -1,0 +1,39 @@
+"""The ``keyposes`` config section (kept free of heavy imports: bikc.config reads it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+def _node(name: str, **kw: Any) -> Any:
+    return field(default_factory=lambda: {"name": name, **kw})
+
+
+@dataclass
+class KeyposeSection:
+    """Keypose identification settings (config section ``keyposes``; per-task presets in
+    configs/keyposes/<task>.yaml)."""
+
+    rules: list[dict[str, Any]] = field(
+        default_factory=lambda: [{"name": "gripper_event"}, {"name": "ee_stall"}]
+    )
+    min_gap: int = 10  # steps between two keyposes of one arm
+    identifier: dict[str, Any] = _node("sim_contact")
+    merge: dict[str, Any] = _node("coordination")
+    principles: list[int] = field(default_factory=lambda: [1, 2, 3])
+    handover_max_gap: int = 25  # steps with no holder allowed inside a handover (principle 2)
+    fill_gap: int = 5  # coordination gaps this short are closed (contact flicker)
+    objects: list[str] = field(default_factory=list)  # for the VLM prompt; default: the episode's entities
+    surfaces: list[str] = field(default_factory=lambda: ["table"])
+    name: str | None = None  # sidecar name; default "<identifier>-<merge>"
+
+    def __post_init__(self) -> None:
+        if self.min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
+            raise ValueError("min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
+        bad = [p for p in self.principles if p not in (1, 2, 3)]
+        if bad:
+            raise ValueError(f"principles are 1, 2 and 3; got {bad}")
+
+    def sidecar_name(self) -> str:
+        return self.name or f"{self.identifier['name']}-{self.merge['name']}"

@@ -1,0 +1,12 @@
+# Keypose identification for Insertion (thresholds checked on the scripted demos).
+rules:
+  - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}
+  - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
+min_gap: 10
+identifier: {name: sim_contact}
+merge: {name: coordination}
+principles: [1, 2, 3]
+handover_max_gap: 25
+fill_gap: 5
+objects: [peg, socket]
+surfaces: [table]

@@ -1,0 +1,113 @@
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bikc.builtins  # noqa: F401
+from bikc.config import load_config, read_yaml
+from bikc.data.record import RecordSpec, record_dataset
+from bikc.data.shards import DataError
+from bikc.keyposes.label import label_dataset, read_sidecar, validate_section
+from bikc.keyposes.score import score_identifier
+from bikc.registry import to_container
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demos")
+    tc, ins = root / "tc", root / "ins"
+    record_dataset(RecordSpec(task={"name": "transfer_cube", "cameras": ["top"], "resolution": [32, 40]}, episodes=2), tc)
+    record_dataset(RecordSpec(task={"name": "insertion", "cameras": []}, episodes=1), ins)
+    return tc, ins
+
+
+def preset(task: str, **over):
+    node = to_container(read_yaml(REPO / "configs" / "keyposes" / f"{task}.yaml"))
+    node.update(over)
+    return validate_section(node)
+
+
+def test_sim_contact_transfer_keyposes(recorded):
+    tc, _ = recorded
+    path, summary = label_dataset(tc, preset("transfer_cube"))
+    assert path.name == "sim_contact-coordination.json" and summary["episodes"] == 2
+    for key, lab in read_sidecar(tc, "sim_contact-coordination")["episodes"].items():
+        steps, modes, spans = lab["steps"], lab["modes"], lab["coordination"]["spans"]
+        assert steps[0] == 0 and steps[-1] == lab["length"] - 1
+        inside = [t for t, m in zip(steps, modes, strict=True) if any(s <= t <= e for s, e in spans)]
+        assert inside and all(m == 1 for t, m in zip(steps, modes, strict=True) if t in inside), key
+        (span,) = spans  # one coordination interval: the handover
+        principles = {iv["principle"] for iv in lab["coordination"]["intervals"]}
+        assert 2 in principles  # found as a handover, across the single-edge changes
+        grasp = [t for t in lab["arm_steps_raw"]["right"] if 100 < t < span[0]]
+        assert grasp and all(modes[steps.index(t)] == 0 for t in grasp)  # right-arm grasp: non-coordination
+        keyposes = np.asarray(lab["keyposes"])
+        assert keyposes.shape == (len(steps), 14) and len(lab["modes"]) == len(steps)
+
+
+def test_sim_contact_insertion_contact_phase_is_coordination(recorded):
+    _, ins = recorded
+    label_dataset(ins, preset("insertion"))
+    (lab,) = read_sidecar(ins, "sim_contact-coordination")["episodes"].values()
+    peg_socket = [c for c in lab["contacts"] if sorted(c["edge"]) == ["peg", "socket"]]
+    assert peg_socket
+    first_contact = peg_socket[0]["runs"][0][0]
+    assert any(s <= first_contact <= e for s, e in lab["coordination"]["spans"])
+    assert 3 in {iv["principle"] for iv in lab["coordination"]["intervals"]}
+    assert 1 in lab["modes"] and 0 in lab["modes"]
+
+
+def test_union_merge_and_gripper_identifier(recorded):
+    tc, _ = recorded
+    path, _ = label_dataset(tc, preset("transfer_cube", identifier={"name": "gripper"}, merge={"name": "union"}))
+    assert path.name == "gripper-union.json"
+    lab = next(iter(read_sidecar(tc, "gripper-union")["episodes"].values()))
+    assert set(lab["modes"]) == {1}
+    result = score_identifier(tc, preset("transfer_cube", identifier={"name": "gripper"}))
+    assert result["episodes"] == 2 and result["overall"]["agreement"] > 0.9
+
+
+def test_sim_contact_refuses_data_without_contacts(recorded, tmp_path):
+    from bikc.data.aloha_hdf5 import export_aloha, import_aloha
+
+    tc, _ = recorded
+    export_aloha(tc, tmp_path / "h5")
+    import_aloha(tmp_path / "h5", tmp_path / "imported")
+    with pytest.raises(DataError, match="no recorded contact graphs.*use the 'vlm' or 'gripper'"):
+        label_dataset(tmp_path / "imported", preset("transfer_cube"))
+    _, summary = label_dataset(tmp_path / "imported", preset("transfer_cube", identifier={"name": "gripper"}))
+    assert summary["episodes"] == 2
+
+
+def test_label_and_plot_tools(recorded, tmp_path):
+    tc, _ = recorded
+    out = subprocess.run([sys.executable, str(REPO / "tools/label_keyposes.py"), "--data", str(tc), "--merge", "union"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "keyposes per episode: min" in out.stdout and "steps in coordination" in out.stdout
+    out = subprocess.run([sys.executable, str(REPO / "tools/plot_keyposes.py"), "--data", str(tc), "--labels",
+                          "sim_contact-union", "--episodes", "1", "--out", str(tmp_path / "plots")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    (png,) = (tmp_path / "plots").glob("*.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    out = subprocess.run([sys.executable, str(REPO / "tools/score_identifier.py"), "--data", str(tc), "--identifier", "gripper"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1])["overall"]["agreement"] > 0.9
+
+
+def test_keyposes_section_validates_its_components():
+    with pytest.raises(Exception, match=r"keyposes.rules\[1\].name: unknown keypose rule 'ee_stal'; did you mean 'ee_stall'"):
+        load_config(REPO / "configs/bikc_plus.yaml", ["keyposes.rules=[{name: gripper_event}, {name: ee_stal}]"])
+    with pytest.raises(Exception, match="unknown mode identifier 'vlmm'"):
+        load_config(REPO / "configs/bikc_plus.yaml", ["keyposes.identifier={name: vlmm}"])
+    cfg = load_config(REPO / "configs/bikc_plus.yaml", ["keyposes=@configs/keyposes/insertion.yaml"])
+    assert list(cfg.keyposes.objects) == ["peg", "socket"] and cfg.keyposes.rules[1].min_moving_steps == 20
