@@ -21,7 +21,10 @@ def test_every_shipped_config_validates(path):
 @pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*/*.yaml")), ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_every_fragment_validates(path):
     node = validate_fragment(path)
-    assert node["name"]
+    if path.parent.name == "keyposes":  # a whole section, not a component node
+        assert node["rules"] and node["identifier"]["name"] and node["merge"]["name"]
+    else:
+        assert node["name"]
 
 
 def test_scalar_and_list_overrides():

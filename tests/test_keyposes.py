@@ -129,3 +129,14 @@ def test_stage1_helpers():
     got = GripperEvent(GripperEventConfig(smooth_window=1, rate_threshold=0.01))(sig)
     assert got["left"] == [30]  # stops closing
     assert 50 in got["right"]  # begins to open
+
+
+def test_assembly_tolerates_a_grip_flicker_at_first_contact():
+    ent = ["left_gripper", "right_gripper", "table", "peg", "socket"]
+    seq = sequence(120, [(10, ("left_gripper", "socket"), "add"), (12, ("right_gripper", "peg"), "add"),
+                         (60, ("peg", "socket"), "add"), (60, ("right_gripper", "peg"), "remove"),
+                         (61, ("right_gripper", "peg"), "add")],
+                   initial=[], entities=ent)
+    assert identify_coordination(seq, fill_gap=0).mask[60] == 0  # the flicker step itself is missed ...
+    res = identify_coordination(seq, fill_gap=2)
+    assert res.mask[60:].all() and not res.mask[:60].any()  # ... unless short grip gaps are closed

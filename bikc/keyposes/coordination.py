@@ -120,13 +120,15 @@ def principle_handover(seq: ContactSequence, max_gap: int = 25) -> list[Interval
     return out
 
 
-def principle_assembly(seq: ContactSequence) -> list[Interval]:
+def principle_assembly(seq: ContactSequence, fill_gap: int = 0) -> list[Interval]:
+    """Grasps are judged with gaps of up to ``fill_gap`` steps closed: the impact of the first
+    contact can make a held object's contact flicker for a step."""
     left, right = seq.arms
     out = []
     for o1, o2 in itertools.combinations(seq.objects, 2):
         contact = seq.touch(o1, o2)
         for a1, a2 in ((left, right), (right, left)):
-            held = seq.touch(a1, o1) & seq.touch(a2, o2)
+            held = close_gaps(seq.touch(a1, o1), fill_gap) & close_gaps(seq.touch(a2, o2), fill_gap)
             t = 0
             while t < seq.length:
                 if held[t] and contact[t]:
@@ -171,7 +173,7 @@ def identify_coordination(
     if 2 in principles:
         found += principle_handover(seq, handover_max_gap)
     if 3 in principles:
-        found += principle_assembly(seq)
+        found += principle_assembly(seq, fill_gap)
     mask = np.zeros(seq.length, dtype=bool)
     for iv in found:
         mask[iv.start : iv.end + 1] = True

@@ -58,8 +58,8 @@ class SimContactIdentifier:
 class GripperIdentifierConfig:
     closed_command: float = 0.5  # commanded (normalized) gripper below this: closing on something
     empty_closed: float = 0.2  # observed (normalized) finger opening above this while closed: holding
-    same_object_distance: float = 0.08  # m between tool points: both grippers hold one object
-    assembly_distance: float = 0.25  # m: two held objects this close are taken to touch
+    same_object_distance: float = 0.05  # m between tool points: both grippers hold one object
+    assembly_distance: float = 0.12  # m: two held objects this close are taken to touch
     smooth_window: int = 5
 
 
