@@ -10,3 +10,4 @@ import bikc.keyposes.rules  # noqa: F401
 import bikc.keyposes.vlm  # noqa: F401
 import bikc.models.heads  # noqa: F401
 import bikc.models.networks  # noqa: F401
+import bikc.models.encoders  # noqa: F401

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from bikc.models.heads import consistency, ddpm, regression  # noqa: F401  (registration)
+from bikc.models.heads import consistency, cvae, ddpm, regression  # noqa: F401  (registration)
 from bikc.models.heads.base import Head
 
 __all__ = ["Head"]

@@ -16,6 +16,11 @@ class Head(nn.Module):
 
     nfe: int = 1
 
+    @staticmethod
+    def network_input_shape(cfg: object, sample_shape: tuple[int, int]) -> tuple[int, int]:
+        """The shape of the network's input x_t: the sample itself for denoising heads."""
+        return tuple(sample_shape)
+
     def __init__(self, net: nn.Module, sample_shape: tuple[int, int]) -> None:
         super().__init__()
         self.net = net

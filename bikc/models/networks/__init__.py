@@ -2,4 +2,4 @@
 
 from __future__ import annotations
 
-from bikc.models.networks import mlp  # noqa: F401  (registration)
+from bikc.models.networks import mlp, transformer, unet1d  # noqa: F401  (registration)

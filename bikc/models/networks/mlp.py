@@ -31,16 +31,17 @@ _ACTIVATIONS = {"mish": nn.Mish, "relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.Si
 class MLPDenoiser(nn.Module):
     """x_t (B, T, D) flattened, concatenated with the step embedding and the condition -> (B, T, D)."""
 
-    def __init__(self, cfg: MLPConfig, sample_shape: tuple[int, int], cond_dim: int, **_: object) -> None:
+    def __init__(self, cfg: MLPConfig, sample_shape: tuple[int, int], cond_dim: int, in_shape=None, **_: object) -> None:
         super().__init__()
         self.sample_shape = tuple(sample_shape)
         flat = self.sample_shape[0] * self.sample_shape[1]
+        in_flat = int(in_shape[0]) * int(in_shape[1]) if in_shape is not None else flat
         act = _ACTIVATIONS[cfg.activation]
         self.step_embed = nn.Sequential(
             SinusoidalEmbedding(cfg.step_embed_dim), nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act()
         )
         layers: list[nn.Module] = []
-        width = flat + cfg.step_embed_dim + cond_dim
+        width = in_flat + cfg.step_embed_dim + cond_dim
         for h in cfg.hidden_dims:
             layers += [nn.Linear(width, h), act()]
             width = h

@@ -1,0 +1,292 @@
+"""One DataModule for both levels: demo shards + keypose sidecar -> the paper's per-timestep datasets.
+
+* keypose dataset (paper Eq. T_keypose): for every t in [t_j, t_{j+1}): (o_t, k_j, k_{j+1}, m_{j+1});
+* trajectory dataset (Eq. T_traj): for every t in [t_j, t_{j+1}): (o_{t-H_o+1..t}, k_{j+1}, a_t..a_{t+H_a-1})
+  with actions at or past t_{j+1} replaced by a_{t_{j+1}-1}, so no chunk crosses a sub-stage boundary;
+  flat policies (no keyposes) pad only past the episode end.
+
+Episodes stream from the webdataset shards. Train and validation are split by episode (never by step).
+Under DDP and with several loader workers every consumer (rank x worker) keeps a disjoint set of
+episodes and yields the same number of samples an epoch, so ranks never wait on each other. Samples
+are raw (unnormalized): normalization statistics are fitted on the training split here and stored in
+the model, which normalizes its own inputs.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+
+from bikc.data.shards import DataError, Episode, decode_jpeg, read_manifest, read_shard, verify_dataset
+
+
+@dataclass
+class DataSpec:
+    folder: str
+    mode: Literal["trajectory", "keypose"] = "trajectory"
+    labels: str | None = None  # sidecar name; None: no keyposes (flat policies)
+    cameras: list[str] | None = None  # None: no images
+    obs_horizon: int = 2
+    horizon: int = 16
+    use_object_state: bool = False
+    val_episodes: int = 5  # held-out episodes (the last ones, in manifest order)
+    batch_size: int = 64
+    num_workers: int = 0
+    shuffle_buffer: int = 2000
+    seed: int = 0
+
+
+def episode_keys(folder: str | Path) -> list[str]:
+    return [k for row in read_manifest(folder)["shards"] for k in row["keys"]]
+
+
+def split_keys(keys: Sequence[str], val_episodes: int) -> tuple[list[str], list[str]]:
+    if val_episodes >= len(keys):
+        raise DataError(f"val_episodes={val_episodes} leaves no training episode out of {len(keys)}")
+    n = len(keys) - val_episodes
+    return list(keys[:n]), list(keys[n:])
+
+
+def substage_index(steps: Sequence[int], length: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each t: j with t in [t_j, t_{j+1}) (the last step joins the last sub-stage) and the padding
+    boundary b_t (t_{j+1}, or the episode length for the last sub-stage)."""
+    steps = list(steps)
+    j_of_t = np.zeros(length, dtype=np.int64)
+    bound = np.zeros(length, dtype=np.int64)
+    for j in range(len(steps) - 1):
+        lo, hi = steps[j], steps[j + 1]
+        last = j == len(steps) - 2
+        j_of_t[lo : (length if last else hi)] = j
+        bound[lo : (length if last else hi)] = length if last else hi
+    return j_of_t, bound
+
+
+def chunk_indices(t: int, horizon: int, boundary: int) -> np.ndarray:
+    """Action indices t..t+H-1 with every index >= boundary replaced by boundary - 1."""
+    return np.minimum(np.arange(t, t + horizon), boundary - 1)
+
+
+def history_indices(t: int, obs_horizon: int) -> np.ndarray:
+    return np.maximum(np.arange(t - obs_horizon + 1, t + 1), 0)
+
+
+class EpisodeSamples:
+    """Turns one episode (+ its keypose labels) into per-timestep samples."""
+
+    def __init__(self, spec: DataSpec, labels: dict[str, Any] | None) -> None:
+        self.spec = spec
+        self.labels = labels
+
+    def state(self, ep: Episode) -> np.ndarray:
+        parts = [ep.arrays["qpos"]]
+        if self.spec.use_object_state:
+            parts.append(ep.arrays["object_state"])
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def __call__(self, ep: Episode) -> Iterator[dict[str, Any]]:
+        s = self.spec
+        T = ep.length
+        state = self.state(ep)
+        actions = ep.arrays["action"].astype(np.float32)
+        frames = {c: ep.frames[c] for c in (s.cameras or [])}
+        for c in s.cameras or []:
+            if c not in ep.frames:
+                raise DataError(f"episode {ep.key} has no camera '{c}' (it has {sorted(ep.frames)})")
+        if self.labels is not None:
+            lab = self.labels.get(ep.key)
+            if lab is None:
+                raise DataError(f"episode {ep.key} has no keypose labels in the sidecar; relabel the dataset")
+            kp = np.asarray(lab["keyposes"], dtype=np.float32)
+            modes = np.asarray(lab["modes"], dtype=np.float32)
+            j_of_t, bound = substage_index(lab["steps"], T)
+        else:
+            j_of_t, bound = np.zeros(T, dtype=np.int64), np.full(T, T)
+        for t in range(T):
+            hist = history_indices(t, s.obs_horizon)
+            sample: dict[str, Any] = {"state": state[hist]}
+            if frames:
+                sample["images"] = {c: np.stack([decode_jpeg(frames[c][i]).transpose(2, 0, 1) for i in hist]) for c in frames}
+            if self.labels is not None:
+                j = j_of_t[t]
+                sample["keypose_cur"] = kp[j]
+                sample["keypose_next"] = kp[j + 1]
+                sample["mode_next"] = modes[j + 1]
+            if s.mode == "trajectory":
+                sample["action"] = actions[chunk_indices(t, s.horizon, bound[t])]
+            yield sample
+
+
+def _consumer() -> tuple[int, int]:
+    """(index, count) of this consumer among all DDP ranks x loader workers."""
+    rank, world = 0, 1
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        rank, world = torch.distributed.get_rank(), torch.distributed.get_world_size()
+    info = get_worker_info()
+    wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
+    return rank * nw + wid, world * nw
+
+
+class EpisodeStream(IterableDataset):
+    """Streams the chosen episodes from the shards, expands them into samples, shuffles in a buffer."""
+
+    def __init__(self, spec: DataSpec, keys: Sequence[str], labels: dict | None, train: bool, samples_per_epoch: int) -> None:
+        super().__init__()
+        self.spec, self.keys, self.labels, self.train = spec, list(keys), labels, train
+        self.samples_per_epoch = samples_per_epoch  # over all consumers
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def _episodes(self, mine: set[str]) -> Iterator[Episode]:
+        manifest = read_manifest(self.spec.folder)
+        for row in manifest["shards"]:
+            if mine.intersection(row["keys"]):
+                for ep in read_shard(Path(self.spec.folder) / row["name"]):
+                    if ep.key in mine:
+                        yield ep
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        cid, n = _consumer()
+        mine = set(self.keys[cid::n])
+        quota = self.samples_per_epoch // n
+        expand = EpisodeSamples(self.spec, self.labels)
+        rng = random.Random(hash((self.spec.seed, self.epoch, cid)) & 0xFFFFFFFF)
+        if not self.train:  # validation: one ordered pass over this consumer's episodes
+            for ep in self._episodes(mine):
+                yield from expand(ep)
+            return
+        produced = 0
+        while produced < quota:
+            buf: list[dict[str, Any]] = []
+            for ep in self._episodes(mine):
+                for sample in expand(ep):
+                    buf.append(sample)
+                    if len(buf) >= self.spec.shuffle_buffer:
+                        yield buf.pop(rng.randrange(len(buf)))
+                        produced += 1
+                        if produced >= quota:
+                            return
+            rng.shuffle(buf)
+            for sample in buf:
+                yield sample
+                produced += 1
+                if produced >= quota:
+                    return
+            if not mine:
+                return
+
+
+class Normalizer(torch.nn.Module):
+    """Min-max normalization of named fields to [-1, 1], with statistics as buffers (saved in the model)."""
+
+    def __init__(self, stats: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None, dims: dict[str, int] | None = None) -> None:
+        super().__init__()
+        self.names: list[str] = []
+        if stats:
+            for name, (lo, hi) in stats.items():
+                self.add(name, torch.as_tensor(lo, dtype=torch.float32), torch.as_tensor(hi, dtype=torch.float32))
+        elif dims:
+            for name, d in dims.items():
+                self.add(name, torch.full((d,), -1.0), torch.full((d,), 1.0))
+
+    def add(self, name: str, lo: torch.Tensor, hi: torch.Tensor) -> None:
+        self.register_buffer(f"{name}_lo", lo.clone())
+        self.register_buffer(f"{name}_hi", hi.clone())
+        self.names.append(name)
+
+    def _range(self, name: str) -> tuple[torch.Tensor, torch.Tensor]:
+        lo, hi = getattr(self, f"{name}_lo"), getattr(self, f"{name}_hi")
+        span = (hi - lo).clamp_min(1e-4)  # constant dimensions map to 0 instead of dividing by zero
+        return lo, span
+
+    def normalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        lo, span = self._range(name)
+        return (x - lo) / span * 2.0 - 1.0
+
+    def unnormalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        lo, span = self._range(name)
+        return (x + 1.0) / 2.0 * span + lo
+
+
+class BikcDataModule(L.LightningDataModule):
+    """The DataModule shared by the keypose predictor and the trajectory generator."""
+
+    def __init__(self, spec: DataSpec) -> None:
+        super().__init__()
+        self.spec = spec
+        self.prepared = False
+
+    # Lightning calls these.
+    def prepare_data(self) -> None:
+        verify_dataset(self.spec.folder)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.prepared:
+            return
+        from bikc.keyposes.label import read_sidecar
+
+        s = self.spec
+        self.train_keys, self.val_keys = split_keys(episode_keys(s.folder), s.val_episodes)
+        self.labels = read_sidecar(s.folder, s.labels)["episodes"] if s.labels else None
+        if s.mode == "keypose" and self.labels is None:
+            raise DataError("the keypose predictor needs keypose labels: set the labels sidecar name")
+        self.stats, lengths, meta = self.fit_statistics()
+        self.train_samples = sum(lengths[k] for k in self.train_keys)
+        self.val_samples = sum(lengths[k] for k in self.val_keys)
+        self.meta = meta
+        self.prepared = True
+
+    def fit_statistics(self) -> tuple[dict[str, tuple[list[float], list[float]]], dict[str, int], dict[str, Any]]:
+        """Min / max of state, actions and keyposes over the training episodes only."""
+        train = set(self.train_keys)
+        expand = EpisodeSamples(self.spec, None)
+        acc: dict[str, list[np.ndarray]] = {"state": [], "action": []}
+        lengths: dict[str, int] = {}
+        meta: dict[str, Any] = {}
+        manifest = read_manifest(self.spec.folder)
+        for row in manifest["shards"]:
+            for ep in read_shard(Path(self.spec.folder) / row["name"]):
+                lengths[ep.key] = ep.length
+                if ep.key not in train:
+                    continue
+                acc["state"].append(expand.state(ep))
+                acc["action"].append(ep.arrays["action"])
+                if not meta:
+                    cams = self.spec.cameras or []
+                    first = decode_jpeg(ep.frames[cams[0]][0]) if cams else None
+                    meta = {"image_shape": list(first.shape[:2]) if first is not None else [0, 0]}
+        stats = {}
+        for k, arrs in acc.items():
+            cat = np.concatenate(arrs)
+            stats[k] = (cat.min(0).tolist(), cat.max(0).tolist())
+        stats["keypose"] = (stats["state"][0][:14], stats["state"][1][:14])  # keyposes are qpos
+        meta["state_dim"] = len(stats["state"][0])
+        return stats, lengths, meta
+
+    def _loader(self, keys: list[str], train: bool, samples: int) -> DataLoader:
+        ds = EpisodeStream(self.spec, keys, self.labels, train, samples)
+        return DataLoader(ds, batch_size=self.spec.batch_size, num_workers=self.spec.num_workers,
+                          persistent_workers=False, drop_last=train)
+
+    def train_dataloader(self) -> DataLoader:
+        world = torch.distributed.get_world_size() if torch.distributed.is_available() and torch.distributed.is_initialized() else 1
+        # every rank the same number of batches: round the epoch down to whole batches per rank
+        per_rank = (self.train_samples // world) // self.spec.batch_size * self.spec.batch_size
+        return self._loader(self.train_keys, True, max(per_rank, self.spec.batch_size) * world)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_keys, False, self.val_samples)
+
+    @property
+    def steps_per_epoch(self) -> int:
+        return max(1, math.floor(self.train_samples / self.spec.batch_size))

@@ -1,0 +1,61 @@
+"""Glue shared by the two LightningModules: training settings, optimizer and schedule, model building."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from bikc.models.encoders.base import ObsSpec
+from bikc.registry import ENCODERS, HEADS, NETWORKS
+
+JOINTS = 14
+
+
+@dataclass
+class TrainSettings:
+    """Paper Sec. IV-E and appendix C: AdamW, lr 1e-4 cosine to 0, weight decay 1e-6, batch 64."""
+
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 500
+    max_steps: int = 100_000
+    grad_clip: float | None = 1.0
+
+
+def cosine_with_warmup(optimizer: torch.optim.Optimizer, warmup: int, total: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up over ``warmup`` steps, then cosine from the base rate to 0 at ``total``."""
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / max(1, warmup)
+        progress = min(1.0, (step - warmup) / max(1, total - warmup))
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def build_encoder(node: dict[str, Any], spec: dict[str, Any]):
+    return ENCODERS.build(node, where="encoder", spec=ObsSpec(**spec))
+
+
+def build_head(head_node: dict[str, Any], net_node: dict[str, Any], sample_shape: tuple[int, int], cond_dim: int,
+               keypose_dim: int, total_steps: int):
+    """Network and head from their nodes; the head says what input shape its network takes."""
+    entry, head_cfg = HEADS.validate(head_node, where="head")
+    in_shape = entry.cls.network_input_shape(head_cfg, sample_shape)
+    net = NETWORKS.build(net_node, where="network", sample_shape=sample_shape, cond_dim=cond_dim,
+                         keypose_dim=keypose_dim, in_shape=in_shape)
+    return entry.cls(head_cfg, net=net, sample_shape=sample_shape, cond_dim=cond_dim, total_steps=total_steps)
+
+
+def to_tensor_batch(obs: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in obs.items():
+        if isinstance(v, dict):
+            out[k] = to_tensor_batch(v, device)
+        else:
+            out[k] = torch.as_tensor(v, device=device)
+    return out

@@ -1,0 +1,28 @@
+"""What every observation encoder receives and returns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+
+@dataclass
+class ObsSpec:
+    """Sizes of the observations an encoder sees (runtime, from the data)."""
+
+    state_dim: int  # per-step low-dim vector (normalized qpos, plus object state where used)
+    obs_horizon: int = 2  # H_o
+    cameras: list[str] = field(default_factory=list)
+    image_shape: tuple[int, int] = (0, 0)  # (H, W) of stored frames
+
+
+class Encoder(nn.Module):
+    """``forward(obs)`` with ``obs["state"]`` (B, H_o, S) in [-1, 1] and, for image encoders,
+    ``obs["images"][camera]`` (B, H_o, 3, H, W) uint8 or float in [0, 1]; returns (B, out_dim)."""
+
+    out_dim: int
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:  # pragma: no cover - interface
+        raise NotImplementedError

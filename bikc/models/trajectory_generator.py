@@ -1,0 +1,80 @@
+"""Low-level trajectory generator pi_theta(a_t..a_{t+H_a-1} | o_{t-H_o+1..t}, k_{j+1}) (paper Sec. IV-D).
+
+Conditioned on the target keypose k_{j+1}, the one it is given at deployment (the public reference
+code trains on k_j; GUIDE.md §7); ``keypose: none`` gives the flat baselines (CP, DP, ACT). Glue only:
+encoder, network and head come from the registries; normalization statistics are buffers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+import torchmetrics
+
+from bikc.data.datamodule import Normalizer
+from bikc.models.common import JOINTS, TrainSettings, build_encoder, build_head, cosine_with_warmup
+
+
+class TrajectoryGenerator(L.LightningModule):
+    def __init__(
+        self,
+        model: dict[str, Any],  # the config's trajectory section (plain containers)
+        obs_spec: dict[str, Any],  # ObsSpec fields
+        stats: dict[str, Any],  # normalization statistics from the training split
+        train: dict[str, Any] | None = None,  # TrainSettings fields
+        plugins: list[str] | None = None,  # plugin modules the components need (recorded for rebuilding)
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.settings = TrainSettings(**(train or {}))
+        self.use_keypose = model.get("keypose", "next") != "none"
+        self.horizon = int(model.get("horizon", 16))
+        self.encoder = build_encoder(model["encoder"], obs_spec)
+        kp_dim = JOINTS if self.use_keypose else 0
+        self.cond_dim = self.encoder.out_dim + kp_dim
+        self.head = build_head(model["head"], model["network"], (self.horizon, JOINTS), self.cond_dim, kp_dim,
+                               total_steps=self.settings.max_steps)
+        self.normalizer = Normalizer(stats={k: tuple(v) for k, v in stats.items()})
+        self.val_mse = torchmetrics.MeanMetric()
+
+    # -- shared -----------------------------------------------------------------------------------
+    def condition(self, batch: dict[str, Any]) -> torch.Tensor:
+        obs = {"state": self.normalizer.normalize("state", batch["state"].float())}
+        if "images" in batch:
+            obs["images"] = batch["images"]
+        feats = [self.encoder(obs)]
+        if self.use_keypose:
+            feats.append(self.normalizer.normalize("keypose", batch["keypose_next"].float()))
+        return torch.cat(feats, dim=-1)
+
+    @torch.no_grad()
+    def predict_chunk(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> torch.Tensor:
+        """Unnormalized action chunks (B, H_a, 14) for raw observations (and target keyposes)."""
+        x = self.head.sample(self.condition(batch), generator=generator)
+        return self.normalizer.unnormalize("action", x)
+
+    # -- training ---------------------------------------------------------------------------------
+    def training_step(self, batch, batch_idx):
+        x0 = self.normalizer.normalize("action", batch["action"].float())
+        loss, logs = self.head.loss(x0, self.condition(batch), step=self.global_step)
+        bs = x0.shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=bs)
+        for k, v in logs.items():
+            self.log(f"train/{k}", v, batch_size=bs)
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        pred = self.predict_chunk(batch)
+        mse = ((pred - batch["action"].float()) ** 2).mean(dim=(1, 2))
+        self.val_mse.update(mse)
+
+    def on_validation_epoch_end(self) -> None:
+        self.log("val/action_mse", self.val_mse.compute(), prog_bar=True)
+        self.val_mse.reset()
+
+    def configure_optimizers(self):
+        opt = torch.optim.AdamW(self.parameters(), lr=self.settings.lr, weight_decay=self.settings.weight_decay)
+        sched = cosine_with_warmup(opt, self.settings.warmup_steps, self.settings.max_steps)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
