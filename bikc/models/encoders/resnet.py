@@ -92,7 +92,9 @@ class ResNetEncoder(Encoder):
             rows = (i[:, None] + torch.arange(ch, device=x.device)[None])  # (N, ch)
             cols = (j[:, None] + torch.arange(cw, device=x.device)[None])  # (N, cw)
             n = torch.arange(x.shape[0], device=x.device)[:, None, None]
-            return x.permute(0, 2, 3, 1)[n, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2)
+            # .contiguous(): the gathered tensor has channels-last strides, and conv backward on such an
+            # input segfaults with torch 2.13's CPU kernels (measured here).
+            return x.permute(0, 2, 3, 1)[n, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2).contiguous()
         top, left = (H - ch) // 2, (W - cw) // 2
         return x[..., top : top + ch, left : left + cw]
 
