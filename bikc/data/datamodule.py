@@ -82,9 +82,10 @@ def history_indices(t: int, obs_horizon: int) -> np.ndarray:
 class EpisodeSamples:
     """Turns one episode (+ its keypose labels) into per-timestep samples."""
 
-    def __init__(self, spec: DataSpec, labels: dict[str, Any] | None) -> None:
+    def __init__(self, spec: DataSpec, labels: dict[str, Any] | None, index: dict[str, int] | None = None) -> None:
         self.spec = spec
         self.labels = labels
+        self.index = index or {}  # episode key -> its position in the manifest (traceable samples)
 
     def state(self, ep: Episode) -> np.ndarray:
         parts = [ep.arrays["qpos"]]
@@ -112,7 +113,7 @@ class EpisodeSamples:
             j_of_t, bound = np.zeros(T, dtype=np.int64), np.full(T, T)
         for t in range(T):
             hist = history_indices(t, s.obs_horizon)
-            sample: dict[str, Any] = {"state": state[hist]}
+            sample: dict[str, Any] = {"state": state[hist], "t": t, "episode": self.index.get(ep.key, -1)}
             if frames:
                 sample["images"] = {c: np.stack([decode_jpeg(frames[c][i]).transpose(2, 0, 1) for i in hist]) for c in frames}
             if self.labels is not None:
@@ -159,7 +160,7 @@ class EpisodeStream(IterableDataset):
         cid, n = _consumer()
         mine = set(self.keys[cid::n])
         quota = self.samples_per_epoch // n
-        expand = EpisodeSamples(self.spec, self.labels)
+        expand = EpisodeSamples(self.spec, self.labels, {k: i for i, k in enumerate(episode_keys(self.spec.folder))})
         rng = random.Random(hash((self.spec.seed, self.epoch, cid)) & 0xFFFFFFFF)
         if not self.train:  # validation: one ordered pass over this consumer's episodes
             for ep in self._episodes(mine):

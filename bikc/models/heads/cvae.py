@@ -11,6 +11,7 @@ the trajectory generator is conditioned on (for state configs that is qpos plus 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -30,6 +31,8 @@ class CVAEConfig:
     n_encoder_layers: int = 4
     dropout: float = 0.1
     clip_sample: bool = True
+    # "zero": ACT's inference (z = 0, the prior mean; one mode); "prior": z ~ N(0, I) (a generative sample)
+    inference_latent: Literal["zero", "prior"] = "zero"
 
 
 def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -79,6 +82,10 @@ class CVAEHead(Head):
 
     @torch.no_grad()
     def sample(self, cond, generator=None):
-        z = torch.zeros(cond.shape[0], self.cfg.latent_dim, device=cond.device, dtype=cond.dtype)
+        shape = (cond.shape[0], self.cfg.latent_dim)
+        if self.cfg.inference_latent == "prior":
+            z = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
+        else:
+            z = torch.zeros(shape, device=cond.device, dtype=cond.dtype)
         out = self._decode(z, cond)
         return out.clamp(-1, 1) if self.cfg.clip_sample else out

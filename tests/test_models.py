@@ -1,0 +1,140 @@
+"""Contract tests over every registered head, network and encoder (plugins included), and math tests."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+import bikc.builtins  # noqa: F401
+from bikc.models.common import build_head
+from bikc.models.encoders.base import ObsSpec
+from bikc.models.heads.consistency import ConsistencyConfig, ConsistencyHead, curriculum_steps, karras_sigmas
+from bikc.models.heads.cvae import kl_to_standard_normal
+from bikc.models.heads.ddpm import DDPMConfig, DDPMHead, squared_cosine_betas
+from bikc.registry import ENCODERS, HEADS, NETWORKS, load_plugins
+
+load_plugins(["plugins"], entry_points=True)  # plugins take the same contract tests
+SHAPE = (4, 3)
+COND = 6
+SMALL_NET = {"name": "mlp", "hidden_dims": [32, 32]}
+
+
+def make_head(name: str, seed: int = 0):
+    torch.manual_seed(seed)
+    return build_head({"name": name}, SMALL_NET, SHAPE, COND, 0, total_steps=100)
+
+
+@pytest.mark.parametrize("name", HEADS.names())
+def test_head_contract(name):
+    head = make_head(name)
+    x0 = torch.rand(5, *SHAPE) * 2 - 1
+    cond = torch.randn(5, COND)
+    loss, logs = head.loss(x0, cond, step=10)
+    assert loss.ndim == 0 and torch.isfinite(loss) and isinstance(logs, dict)
+    loss.backward()
+    grads = [p.grad for p in head.parameters() if p.requires_grad and p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads)
+    assert isinstance(head.nfe, int) and head.nfe >= 1
+    head.eval()
+    a = head.sample(cond, generator=torch.Generator().manual_seed(3))
+    b = head.sample(cond, generator=torch.Generator().manual_seed(3))
+    assert a.shape == (5, *SHAPE) and torch.isfinite(a).all()
+    torch.testing.assert_close(a, b)  # seed determinism
+    twin = make_head(name, seed=1)
+    twin.load_state_dict(head.state_dict())
+    twin.eval()
+    torch.testing.assert_close(twin.sample(cond, generator=torch.Generator().manual_seed(3)), a)  # state_dict round trip
+
+
+@pytest.mark.parametrize("name", NETWORKS.names())
+@pytest.mark.parametrize("T", [1, 16])
+def test_network_contract(name, T):
+    small = {"mlp": {"hidden_dims": [16]}, "unet1d": {"down_dims": [16, 32, 64]},
+             "act_transformer": {"d_model": 32, "nhead": 4, "dim_feedforward": 64, "n_encoder_layers": 1, "n_decoder_layers": 1}}
+    net = NETWORKS.build({"name": name, **small.get(name, {})}, sample_shape=(T, 14), cond_dim=20, keypose_dim=14)
+    x = torch.randn(2, T, 14, requires_grad=True)
+    out = net(x, torch.rand(2) * 10, torch.randn(2, 20))
+    assert out.shape == (2, T, 14) and torch.isfinite(out).all()
+    out.sum().backward()
+
+
+@pytest.mark.parametrize("name", ENCODERS.names())
+def test_encoder_contract(name):
+    spec = ObsSpec(state_dim=14, obs_horizon=2, cameras=["top", "left_wrist"], image_shape=(40, 48))
+    node = {"name": name, **({"width": 8, "feature_dim": 16} if name == "resnet18" else {})}
+    enc = ENCODERS.build(node, spec=spec)
+    obs = {"state": torch.randn(3, 2, 14), "images": {c: torch.randint(0, 255, (3, 2, 3, 40, 48), dtype=torch.uint8) for c in spec.cameras}}
+    feat = enc(obs)
+    assert feat.shape == (3, enc.out_dim) and torch.isfinite(feat).all()
+    feat.sum().backward()
+    enc.eval()
+    torch.testing.assert_close(enc(obs), enc(obs))  # evaluation (centre crop) is deterministic
+    twin = ENCODERS.build(node, spec=spec)
+    twin.load_state_dict(enc.state_dict())
+    twin.eval()
+    torch.testing.assert_close(twin(obs), enc(obs))
+
+
+def test_resnet_has_groupnorm_and_no_batchnorm():
+    enc = ENCODERS.build({"name": "resnet18", "width": 8}, spec=ObsSpec(state_dim=14, cameras=["top"], image_shape=(32, 32)))
+    kinds = {type(m).__name__ for m in enc.modules()}
+    assert "GroupNorm" in kinds and not any("BatchNorm" in k for k in kinds)
+
+
+def test_consistency_boundary_condition_and_scalings():
+    head = ConsistencyHead(ConsistencyConfig(), net=torch.nn.Identity(), sample_shape=(1, 2))
+    c_skip, c_out, _ = head.scalings(torch.tensor([0.002, 80.0], dtype=torch.float64))
+    assert c_skip[0].item() == pytest.approx(1.0) and c_out[0].item() == pytest.approx(0.0, abs=1e-12)
+    assert c_skip[1].item() == pytest.approx(0.25 / ((80 - 0.002) ** 2 + 0.25))
+    assert c_out[1].item() == pytest.approx(0.5 * (80 - 0.002) / math.sqrt(0.25 + 6400))
+
+
+def test_karras_sigmas_and_curriculum():
+    s = karras_sigmas(11, 0.002, 80.0, 7.0)
+    assert s[0].item() == pytest.approx(0.002) and s[-1].item() == pytest.approx(80.0) and (s[1:] > s[:-1]).all()
+    K = 1000  # K' = floor(1000 / (log2(16) + 1)) = 200
+    assert curriculum_steps(0, K, 10, 160) == 11
+    assert curriculum_steps(199, K, 10, 160) == 11 and curriculum_steps(200, K, 10, 160) == 21
+    assert curriculum_steps(500, K, 10, 160) == 41  # mid-run: floor(500/200) = 2 doublings
+    assert curriculum_steps(999, K, 10, 160) == 161 and curriculum_steps(5000, K, 10, 160) == 161
+
+
+def test_consistency_loss_weighting_and_pseudo_huber():
+    """With a network that outputs zeros, f(x, sigma) = c_skip x, so the loss has a closed form."""
+
+    class Zero(torch.nn.Module):
+        def forward(self, x, t, cond):
+            return torch.zeros_like(x)
+
+    head = ConsistencyHead(ConsistencyConfig(s0=2, s1=2), net=Zero(), sample_shape=(1, 2), total_steps=10)
+    torch.manual_seed(0)
+    x0 = torch.full((1, 1, 2), 0.3)
+    loss, _ = head.loss(x0, torch.zeros(1, 1), step=0)  # N = 3 scales
+    torch.manual_seed(0)
+    sig = karras_sigmas(3, 0.002, 80.0, 7.0).float()
+    n = torch.randint(0, 2, (1,)).item()
+    z = torch.randn_like(x0)
+    skip = lambda s: 0.25 / ((s - 0.002) ** 2 + 0.25)  # noqa: E731
+    d = (skip(sig[n + 1]) * (x0 + sig[n + 1] * z) - skip(sig[n]) * (x0 + sig[n] * z)).flatten()
+    c = 0.0064
+    expected = (torch.sqrt((d**2).sum() + c**2) - c) / (sig[n + 1] - sig[n])
+    assert loss.item() == pytest.approx(expected.item(), rel=1e-4)
+
+
+def test_ddpm_schedule_and_noising_identity():
+    betas = squared_cosine_betas(100)
+    assert betas.max() <= 0.999 and (betas > 0).all()
+    head = DDPMHead(DDPMConfig(), net=torch.nn.Identity(), sample_shape=(1, 2))
+    x0, eps = torch.randn(3, 1, 2), torch.randn(3, 1, 2)
+    t = torch.tensor([0, 50, 99])
+    abar = torch.cumprod(1 - betas, 0).float()[t].view(-1, 1, 1)
+    torch.testing.assert_close(head.q_sample(x0, t, eps), abar.sqrt() * x0 + (1 - abar).sqrt() * eps)
+    assert DDPMHead(DDPMConfig(sampler="ddpm"), net=torch.nn.Identity(), sample_shape=(1, 2)).nfe == 100
+    assert head.nfe == 10
+
+
+def test_cvae_kl_is_zero_at_the_prior():
+    assert kl_to_standard_normal(torch.zeros(4, 32), torch.zeros(4, 32)).abs().max().item() == 0.0
+    assert (kl_to_standard_normal(torch.ones(4, 32), torch.zeros(4, 32)) > 0).all()
