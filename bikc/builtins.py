@@ -8,6 +8,6 @@ import bikc.keyposes.identifiers  # noqa: F401
 import bikc.keyposes.merging  # noqa: F401
 import bikc.keyposes.rules  # noqa: F401
 import bikc.keyposes.vlm  # noqa: F401
+import bikc.models.encoders  # noqa: F401
 import bikc.models.heads  # noqa: F401
 import bikc.models.networks  # noqa: F401
-import bikc.models.encoders  # noqa: F401

@@ -126,10 +126,11 @@ class EpisodeSamples:
             yield sample
 
 
-def _consumer() -> tuple[int, int]:
-    """(index, count) of this consumer among all DDP ranks x loader workers."""
+def _consumer(split_ranks: bool = True) -> tuple[int, int]:
+    """(index, count) of this consumer among all DDP ranks x loader workers (among the workers of this
+    rank only, when ``split_ranks`` is false)."""
     rank, world = 0, 1
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
+    if split_ranks and torch.distributed.is_available() and torch.distributed.is_initialized():
         rank, world = torch.distributed.get_rank(), torch.distributed.get_world_size()
     info = get_worker_info()
     wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
@@ -157,9 +158,17 @@ class EpisodeStream(IterableDataset):
                         yield ep
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
-        cid, n = _consumer()
+        # Validation is not split over ranks: every rank evaluates all held-out episodes, so no rank
+        # waits at the epoch-end metric sync for one that had nothing to validate (the means of
+        # identical copies are the means).
+        cid, n = _consumer(split_ranks=self.train)
         mine = set(self.keys[cid::n])
         quota = self.samples_per_epoch // n
+        if self.train and not mine:
+            raise DataError(
+                f"{n} data consumers (DDP ranks x loader workers) but only {len(self.keys)} training episodes: "
+                f"each consumer needs at least one; use fewer workers or devices, or more episodes"
+            )
         expand = EpisodeSamples(self.spec, self.labels, {k: i for i, k in enumerate(episode_keys(self.spec.folder))})
         rng = random.Random(hash((self.spec.seed, self.epoch, cid)) & 0xFFFFFFFF)
         if not self.train:  # validation: one ordered pass over this consumer's episodes

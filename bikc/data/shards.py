@@ -170,6 +170,10 @@ def write_shard(path: str | Path, episodes: Sequence[Episode]) -> dict[str, Any]
     }
 
 
+def _whole(src):
+    return src
+
+
 def read_shard(path: str | Path) -> Iterator[Episode]:
     import tarfile
 
@@ -179,7 +183,8 @@ def read_shard(path: str | Path) -> Iterator[Episode]:
     if not path.is_file():
         raise DataError(f"shard not found: {path}")
     try:
-        ds = wds.WebDataset(str(path), shardshuffle=False, empty_check=False)
+        # One shard read whole: no node or worker splitting here (the DataModule splits episodes itself).
+        ds = wds.WebDataset(str(path), shardshuffle=False, empty_check=False, nodesplitter=_whole, workersplitter=_whole)
         for sample in ds:
             yield sample_to_episode(sample, where=str(path))
     except (tarfile.TarError, OSError, ValueError) as err:

@@ -1,0 +1,116 @@
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+import bikc.builtins  # noqa: F401
+from bikc.config import read_yaml
+from bikc.data.datamodule import BikcDataModule, DataSpec, chunk_indices, substage_index
+from bikc.data.record import RecordSpec, record_dataset
+from bikc.keyposes.label import label_dataset, validate_section
+from bikc.models.keypose_predictor import KeyposePredictor
+from bikc.models.training import make_trainer
+from bikc.models.trajectory_generator import TrajectoryGenerator
+from bikc.registry import to_container
+
+REPO = Path(__file__).resolve().parents[1]
+LABELS = "sim_contact-coordination"
+
+
+@pytest.fixture(scope="module")
+def shard(tmp_path_factory):
+    """Three recorded, labelled transfer_cube episodes with a small top camera (two train, one val)."""
+    folder = tmp_path_factory.mktemp("train") / "tc"
+    record_dataset(RecordSpec(task={"name": "transfer_cube", "cameras": ["top"], "resolution": [48, 64]}, episodes=3), folder)
+    label_dataset(folder, validate_section(to_container(read_yaml(REPO / "configs/keyposes/transfer_cube.yaml"))))
+    return folder
+
+
+def test_chunks_never_cross_a_substage_boundary():
+    j, bound = substage_index([0, 10, 30, 49], 50)
+    assert j[0] == 0 and j[9] == 0 and j[10] == 1 and j[49] == 2 and bound[5] == 10 and bound[49] == 50
+    assert chunk_indices(5, 8, 10).tolist() == [5, 6, 7, 8, 9, 9, 9, 9]  # padded with a_{t_{j+1}-1}
+    assert chunk_indices(45, 8, 50).tolist() == [45, 46, 47, 48, 49, 49, 49, 49]
+
+
+def test_split_is_by_episode_and_normalization_uses_training_data_only(shard):
+    dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, val_episodes=1, batch_size=8))
+    dm.setup()
+    assert len(dm.train_keys) == 2 and len(dm.val_keys) == 1 and not set(dm.train_keys) & set(dm.val_keys)
+    val_eps = {int(b) for batch in dm.val_dataloader() for b in batch["episode"]}
+    train_eps = {int(b) for batch in dm.train_dataloader() for b in batch["episode"]}
+    assert val_eps == {2} and train_eps == {0, 1}
+    import numpy as np
+
+    from bikc.data.shards import read_episodes
+
+    eps = list(read_episodes(shard))
+    train_min = np.minimum(eps[0].arrays["action"].min(0), eps[1].arrays["action"].min(0))
+    assert dm.stats["action"][0] == train_min.tolist()  # fitted on episodes 0 and 1 only
+
+
+def _modules(dm, images: bool):
+    spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": 2, "cameras": ["top"] if images else [],
+            "image_shape": tuple(dm.meta["image_shape"])}
+    enc = {"name": "resnet18", "width": 8, "feature_dim": 16} if images else {"name": "state"}
+    net = {"name": "unet1d", "down_dims": [16, 32, 64]}
+    train = {"max_steps": 20, "warmup_steps": 2}
+    return spec, enc, net, train
+
+
+@pytest.mark.parametrize("images", [False, True], ids=["state", "images"])
+def test_fast_dev_run_both_modules(shard, images, tmp_path):
+    for mode in ("trajectory", "keypose"):
+        dm = BikcDataModule(DataSpec(folder=str(shard), mode=mode, labels=LABELS, cameras=["top"] if images else None,
+                                     val_episodes=1, batch_size=4))
+        dm.setup()
+        spec, enc, net, train = _modules(dm, images)
+        if mode == "trajectory":
+            model = TrajectoryGenerator({"keypose": "next", "horizon": 16, "encoder": enc, "network": net,
+                                         "head": {"name": "consistency"}}, spec, dm.stats, train)
+            metric = "val/action_mse"
+        else:
+            model = KeyposePredictor({"encoder": enc, "network": net, "head": {"name": "consistency"}}, spec, dm.stats, train)
+            metric = "val/keypose_l2"
+        trainer = make_trainer(tmp_path / mode, max_steps=20, monitor=metric, fast_dev_run=2, accelerator="cpu", progress=False)
+        trainer.fit(model, datamodule=dm)
+        assert trainer.global_step == 2 and metric in trainer.callback_metrics
+        assert torch.isfinite(trainer.callback_metrics["train/loss"])
+
+
+def test_resume_continues_the_step_count_and_ema(shard, tmp_path):
+    dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, val_episodes=1, batch_size=8))
+    dm.setup()
+    spec, enc, net, train = _modules(dm, False)
+    build = lambda: TrajectoryGenerator({"keypose": "next", "horizon": 16, "encoder": enc, "network": net,  # noqa: E731
+                                         "head": {"name": "consistency"}}, spec, dm.stats, {**train, "max_steps": 8})
+    first = make_trainer(tmp_path, max_steps=4, monitor="val/action_mse", accelerator="cpu", progress=False)
+    first.fit(build(), datamodule=dm)
+    ckpt = tmp_path / "checkpoints" / "last.ckpt"
+    state = torch.load(ckpt, weights_only=False)
+    assert state["global_step"] == 4 and "ema_state_dict" in state
+    ema_state = next(v for k, v in state["callbacks"].items() if k.startswith("EMA"))
+    assert ema_state["updates"] == 4
+    second = make_trainer(tmp_path, max_steps=8, monitor="val/action_mse", accelerator="cpu", progress=False)
+    model = build()
+    second.fit(model, datamodule=dm, ckpt_path=str(ckpt))
+    assert second.global_step == 8
+    ema = next(c for c in second.callbacks if type(c).__name__ == "EMA")
+    assert ema.updates == 8  # the average continued, not restarted
+    sched = second.lr_scheduler_configs[0].scheduler
+    assert sched.last_epoch == 8  # the schedule continued too
+
+
+def test_two_process_ddp_sees_disjoint_samples(shard, tmp_path):
+    out = subprocess.run([sys.executable, str(REPO / "tests/_ddp_script.py"), str(shard), str(tmp_path)],
+                         capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert out.returncode == 0, out.stderr[-3000:]
+    ranks = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)]
+    a, b = ({tuple(x) for x in r["ids"]} for r in ranks)
+    assert a and b and not (a & b)  # disjoint samples
+    assert len(ranks[0]["ids"]) == len(ranks[1]["ids"])  # the same number of batches on each rank
