@@ -27,6 +27,7 @@ from omegaconf.errors import OmegaConfBaseException
 from bikc.errors import BikcError, ConfigError
 from bikc.keyposes.settings import KeyposeSection
 from bikc.registry import (
+    ENCODERS,
     HEADS,
     KEYPOSE_RULES,
     MERGE_STRATEGIES,
@@ -77,9 +78,13 @@ class DataSection:
 class KeyposePredictorSection:
     """High-level keypose predictor g_w(k_{j+1}, m_{j+1} | o_t, k_j) (paper Sec. IV-C)."""
 
-    network: dict[str, Any] = _node("mlp")
+    encoder: dict[str, Any] = _node("resnet18")
+    network: dict[str, Any] = _node("unet1d")
     head: dict[str, Any] = _node("consistency")
     mode_loss_weight: float = 1.0  # beta of L_k + beta L_m
+    mode_hidden: int = 256  # width of the MLP mode head
+    obs_horizon: int = 2  # H_o
+    use_object_state: bool = False  # add the object poses to the state (low-dim configs)
 
 
 @dataclass
@@ -91,7 +96,9 @@ class TrajectorySection:
     horizon: int = 16  # H_a
     n_action_steps: int = 8  # actions executed per chunk
     obs_horizon: int = 2  # H_o
-    network: dict[str, Any] = _node("mlp")
+    use_object_state: bool = False  # add the object poses to the state (low-dim configs)
+    encoder: dict[str, Any] = _node("resnet18")
+    network: dict[str, Any] = _node("unet1d")
     head: dict[str, Any] = _node("consistency")
 
     def __post_init__(self) -> None:
@@ -99,6 +106,30 @@ class TrajectorySection:
             raise ValueError(f"need 1 <= n_action_steps <= horizon, got {self.n_action_steps} and {self.horizon}")
         if self.obs_horizon < 1:
             raise ValueError(f"obs_horizon must be >= 1, got {self.obs_horizon}")
+
+
+@dataclass
+class TrainSection:
+    """Paper Sec. IV-E and appendix C: AdamW, lr 1e-4 cosine to 0 (with warm-up), weight decay 1e-6,
+    batch 64; EMA of the weights for evaluation."""
+
+    batch_size: int = 64
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 500
+    max_steps: int = 100_000
+    grad_clip: float | None = 1.0
+    val_every_steps: int | None = None  # default: once an epoch
+    val_episodes: int = 5  # held-out episodes (by episode, never by step)
+    num_workers: int = 2
+    shuffle_buffer: int = 2000
+    ema: bool = True
+    devices: int = 1
+    accelerator: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1 or self.max_steps < 1 or self.lr <= 0:
+            raise ValueError("train.batch_size and train.max_steps must be >= 1 and train.lr > 0")
 
 
 @dataclass
@@ -116,6 +147,7 @@ class BikcConfig:
     keyposes: KeyposeSection | None = field(default_factory=KeyposeSection)
     keypose_predictor: KeyposePredictorSection | None = field(default_factory=KeyposePredictorSection)
     trajectory: TrajectorySection = field(default_factory=TrajectorySection)
+    train: TrainSection = field(default_factory=TrainSection)
 
     def __post_init__(self) -> None:
         if len(set(self.stages)) != len(self.stages):
@@ -138,14 +170,16 @@ COMPONENTS: tuple[tuple[str, Registry], ...] = (
     ("keyposes.rules[]", KEYPOSE_RULES),
     ("keyposes.identifier", MODE_IDENTIFIERS),
     ("keyposes.merge", MERGE_STRATEGIES),
+    ("keypose_predictor.encoder", ENCODERS),
     ("keypose_predictor.network", NETWORKS),
     ("keypose_predictor.head", HEADS),
+    ("trajectory.encoder", ENCODERS),
     ("trajectory.network", NETWORKS),
     ("trajectory.head", HEADS),
 )
 
 # Fragment folders under configs/ and the registry their files are nodes of.
-FRAGMENT_KINDS: dict[str, Registry] = {"head": HEADS, "network": NETWORKS, "task": TASKS}
+FRAGMENT_KINDS: dict[str, Registry] = {"head": HEADS, "network": NETWORKS, "task": TASKS, "encoder": ENCODERS}
 # Fragment folders that hold a whole config section (validated against its dataclass and components).
 SECTION_FRAGMENTS: dict[str, str] = {"keyposes": "keyposes"}
 

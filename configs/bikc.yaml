@@ -34,15 +34,37 @@ keyposes:              # paper Sec. IV-B; per-task presets: keyposes=@configs/ke
   objects: [cube]
   surfaces: [table]
 
-keypose_predictor:
-  network: {name: mlp, hidden_dims: [256, 256, 256]}  # paper: 1-D UNet (lands with issue 5)
-  head: {name: regression}
-  mode_loss_weight: 1.0
-
-trajectory:
-  keypose: next
-  horizon: 16
-  n_action_steps: 8
+keypose_predictor:     # paper Sec. IV-C: shared encoder, keypose head + MLP mode head
+  encoder: {name: resnet18, width: 64, crop_ratio: 0.92, feature_dim: 256, use_state: true}  # from scratch, GroupNorm
+  network: {name: unet1d, down_dims: [256, 512, 1024], kernel_size: 5, n_groups: 8, step_embed_dim: 128, keypose_embed_dim: 128}
+  head:
+    name: regression   # BiKC: a deterministic keypose predictor
+  mode_loss_weight: 1.0  # beta in L_k + beta * L_m
+  mode_hidden: 256
   obs_horizon: 2
-  network: {name: mlp, hidden_dims: [512, 512, 512]}
-  head: {name: consistency}
+
+trajectory:            # paper Sec. IV-D
+  keypose: next
+  horizon: 16          # H_a
+  n_action_steps: 8
+  obs_horizon: 2       # H_o
+  encoder: {name: resnet18, width: 64, crop_ratio: 0.92, feature_dim: 256, use_state: true}  # from scratch, GroupNorm
+  network: {name: unet1d, down_dims: [256, 512, 1024], kernel_size: 5, n_groups: 8, step_embed_dim: 128, keypose_embed_dim: 128}
+  head:
+    name: consistency  # paper appendix A: Karras discretization, s0=10 -> s1=160 curriculum, uniform i
+    sigma_min: 0.002
+    sigma_max: 80.0
+    sigma_data: 0.5
+    huber_c: 0.0064
+    sample_sigmas: []  # one-step sampling
+
+train:                 # paper Sec. IV-E / appendix C
+  batch_size: 64
+  lr: 1.0e-4           # cosine to 0 after warm-up
+  weight_decay: 1.0e-6
+  warmup_steps: 500
+  max_steps: 100000
+  grad_clip: 1.0
+  val_episodes: 5
+  num_workers: 2
+  ema: true            # EMA weights for evaluation (separate from the consistency teacher, mu = 0)

@@ -25,10 +25,26 @@ keyposes: null         # flat policy: no keyposes
 
 keypose_predictor: null
 
-trajectory:
+trajectory:            # paper Sec. IV-D
   keypose: none
-  horizon: 16
+  horizon: 16          # H_a
   n_action_steps: 8
-  obs_horizon: 2
-  network: {name: mlp, hidden_dims: [512, 512, 512]}  # paper: 1-D UNet (lands with issue 5)
-  head: {name: ddpm, num_train_steps: 100, sampler: ddim, num_inference_steps: 10}
+  obs_horizon: 2       # H_o
+  encoder: {name: resnet18, width: 64, crop_ratio: 0.92, feature_dim: 256, use_state: true}  # from scratch, GroupNorm
+  network: {name: unet1d, down_dims: [256, 512, 1024], kernel_size: 5, n_groups: 8, step_embed_dim: 128, keypose_embed_dim: 128}
+  head:
+    name: ddpm         # 100 training steps, squared cosine, epsilon prediction
+    num_train_steps: 100
+    sampler: ddim
+    num_inference_steps: 10  # paper: 10 in simulation
+
+train:                 # paper Sec. IV-E / appendix C
+  batch_size: 64
+  lr: 1.0e-4           # cosine to 0 after warm-up
+  weight_decay: 1.0e-6
+  warmup_steps: 500
+  max_steps: 100000
+  grad_clip: 1.0
+  val_episodes: 5
+  num_workers: 2
+  ema: true            # EMA weights for evaluation (separate from the consistency teacher, mu = 0)

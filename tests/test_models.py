@@ -138,3 +138,14 @@ def test_ddpm_schedule_and_noising_identity():
 def test_cvae_kl_is_zero_at_the_prior():
     assert kl_to_standard_normal(torch.zeros(4, 32), torch.zeros(4, 32)).abs().max().item() == 0.0
     assert (kl_to_standard_normal(torch.ones(4, 32), torch.zeros(4, 32)) > 0).all()
+
+
+def test_heads_networks_encoders_do_not_import_lightning():
+    import subprocess
+    import sys
+
+    code = ("import sys, bikc.models.heads, bikc.models.networks, bikc.models.encoders;"
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('lightning', 'pytorch_lightning')];"
+            "assert not bad, bad; print('clean')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and "clean" in out.stdout, out.stderr
