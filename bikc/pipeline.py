@@ -29,8 +29,6 @@ StageFn = Callable[[RunContext], None]
 # Stage name -> implementation. A stage that is listed in STAGE_ORDER but has no implementation yet
 # fails loudly (never a silent success); each lands with the issue that builds it.
 PLANNED = {
-    "fit_keypose": "keypose predictor training (issue 5)",
-    "fit_trajectory": "trajectory generator training (issue 5)",
     "evaluate": "closed-loop evaluation (issue 6)",
     "report": "results table and plots (issue 6)",
 }
@@ -142,7 +140,67 @@ def stage_label(ctx: RunContext) -> None:
     atomic_write_text(ctx.run_dir / "label.json", json.dumps({"labels": str(path), **summary}, indent=2) + "\n")
 
 
-STAGES: dict[str, StageFn] = {"record": stage_record, "label": stage_label}
+def _fit(ctx: RunContext, level: str) -> None:
+    """Train one level (``keypose_predictor`` or ``trajectory``); resume from its last checkpoint."""
+    import json
+
+    import lightning as L
+
+    from bikc.config import atomic_write_text
+    from bikc.data.datamodule import BikcDataModule, DataSpec
+    from bikc.keyposes.label import validate_section
+    from bikc.models.keypose_predictor import KeyposePredictor
+    from bikc.models.training import make_trainer
+    from bikc.models.trajectory_generator import TrajectoryGenerator
+
+    cfg = ctx.cfg
+    section = to_plain(cfg[level])
+    train = to_plain(cfg.train)
+    folder = ctx.dataset or dataset_dir(cfg)
+    labels = validate_section(to_plain(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
+    keyposes = level == "keypose_predictor" or section.get("keypose", "next") != "none"
+    cameras = list(cfg.task.cameras) if section["encoder"]["name"] != "state" else None
+    spec = DataSpec(
+        folder=str(folder), mode="keypose" if level == "keypose_predictor" else "trajectory",
+        labels=labels if keyposes else None, cameras=cameras, obs_horizon=section.get("obs_horizon", 2),
+        horizon=section.get("horizon", 16), use_object_state=section.get("use_object_state", False),
+        val_episodes=train["val_episodes"], batch_size=train["batch_size"], num_workers=train["num_workers"],
+        shuffle_buffer=train["shuffle_buffer"], seed=cfg.seed,
+    )
+    L.seed_everything(cfg.seed, workers=True)
+    dm = BikcDataModule(spec)
+    dm.setup()
+    obs_spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": spec.obs_horizon, "cameras": cameras or [],
+                "image_shape": tuple(dm.meta["image_shape"])}
+    settings = {k: train[k] for k in ("lr", "weight_decay", "warmup_steps", "max_steps", "grad_clip")}
+    cls, monitor = (KeyposePredictor, "val/keypose_l2") if level == "keypose_predictor" else (TrajectoryGenerator, "val/action_mse")
+    model = cls(section, obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
+    out = ctx.run_dir / level
+    last = out / "checkpoints" / "last.ckpt"
+    trainer = make_trainer(out, max_steps=train["max_steps"], monitor=monitor, devices=train["devices"],
+                           accelerator=train["accelerator"], grad_clip=train["grad_clip"],
+                           val_every_steps=train["val_every_steps"], ema=train["ema"])
+    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.is_file() and level not in ctx.force else None)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    atomic_write_text(out / "fit.json", json.dumps({"steps": trainer.global_step, "metrics": metrics,
+                                                     "best": trainer.checkpoint_callback.best_model_path}, indent=2) + "\n")
+    log.info("%s: %d steps; %s", level, trainer.global_step, {k: round(v, 4) for k, v in metrics.items() if k.startswith("val/")})
+
+
+def stage_fit_keypose(ctx: RunContext) -> None:
+    _fit(ctx, "keypose_predictor")
+
+
+def stage_fit_trajectory(ctx: RunContext) -> None:
+    _fit(ctx, "trajectory")
+
+
+STAGES: dict[str, StageFn] = {
+    "record": stage_record,
+    "label": stage_label,
+    "fit_keypose": stage_fit_keypose,
+    "fit_trajectory": stage_fit_trajectory,
+}
 
 
 def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:

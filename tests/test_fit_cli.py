@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -28,9 +29,9 @@ def test_misspelled_head_hints():
 
 
 def test_unbuilt_stage_fails_loudly_after_saving_config(tmp_path):
-    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1", "stages=[fit_keypose]")
+    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1", "stages=[evaluate]")
     assert out.returncode == 2
-    assert "not implemented yet: fit_keypose" in out.stderr
+    assert "not implemented yet: evaluate" in out.stderr
     assert (tmp_path / "transfer_cube" / "bikc_plus" / "r1" / "config.yaml").is_file()
 
 
@@ -98,3 +99,21 @@ def test_plugin_dir_from_config_selects_a_plugin_head(tmp_path):
     (plugdir / "gain_head.py").write_text("raise ValueError('boom')\n")
     out = fit("--config", str(REPO / "configs/bikc_plus.yaml"), f"plugin_dirs=[{plugdir}]", "--print-config", cwd=tmp_path)
     assert out.returncode == 2 and "gain_head.py failed to import: ValueError: boom" in out.stderr
+
+
+def test_end_to_end_record_label_fit_on_a_tiny_state_config(tmp_path):
+    small = "{name: unet1d, down_dims: [16, 32, 64]}"
+    out = fit(
+        "--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
+        "run.name=e2e", "stages=[record, label, fit_keypose, fit_trajectory]", "data.episodes=3", "data.workers=1",
+        "task.cameras=[]", "keypose_predictor.encoder={name: state}", "trajectory.encoder={name: state}",
+        f"keypose_predictor.network={small}", f"trajectory.network={small}", "train.max_steps=3", "train.batch_size=8",
+        "train.val_episodes=1", "train.num_workers=0", "train.warmup_steps=1", "train.accelerator=cpu", "train.val_every_steps=3",
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "e2e"
+    for level, metric in (("keypose_predictor", "val/keypose_l2"), ("trajectory", "val/action_mse")):
+        info = json.loads((run / level / "fit.json").read_text())
+        assert info["steps"] == 3 and metric in info["metrics"]
+        assert (run / level / "checkpoints" / "last.ckpt").is_file()
+        assert list((run / level / "tensorboard").glob("events.out.tfevents.*"))
