@@ -68,6 +68,37 @@ def timed(fn, iters: int, device) -> list[float]:
     return out
 
 
+@torch.no_grad()
+def _latency_pair(enc, head, obs, kp, n: int, device) -> tuple[list[float], list[float]]:
+    """Timings of one sample with the encoder (observation -> chunk) and of the head alone."""
+    cond = torch.cat([enc(obs), kp], -1)
+
+    def full() -> None:
+        head.sample(torch.cat([enc(obs), kp], -1))
+
+    def head_only() -> None:
+        head.sample(cond)
+
+    full()  # warm-up
+    head_only()
+    return timed(full, n, device), timed(head_only, n, device)
+
+
+def _train_step_ms(enc, head, obs, x0, kp, steps: int, device) -> list[float]:
+    opt = torch.optim.AdamW([*enc.parameters(), *head.parameters()], lr=1e-4)
+    counter = [0]
+
+    def step() -> None:
+        loss, _ = head.loss(x0, torch.cat([enc(obs), kp], -1), step=counter[0])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        counter[0] += 1
+
+    step()  # warm-up
+    return timed(step, steps, device)
+
+
 def latency(device, iters: int, small: bool) -> dict:
     res = {}
     for name, node in HEADS.items():
@@ -76,20 +107,7 @@ def latency(device, iters: int, small: bool) -> dict:
         obs = obs_batch(1, True, device)
         kp = torch.zeros(1, 14, device=device)
         n = iters if head.nfe <= 10 else max(3, iters // 4)
-
-        @torch.no_grad()
-        def full():
-            head.sample(torch.cat([enc(obs), kp], -1))
-
-        cond = torch.cat([enc(obs), kp], -1).detach()
-
-        @torch.no_grad()
-        def head_only():
-            head.sample(cond)
-
-        full()  # warm-up
-        head_only()
-        with_enc, without = timed(full, n, device), timed(head_only, n, device)
+        with_enc, without = _latency_pair(enc, head, obs, kp, n, device)
         res[name] = {
             "nfe": head.nfe,
             "p50_ms_with_encoder": round(float(np.percentile(with_enc, 50)), 2),
@@ -115,20 +133,10 @@ def throughput(device, steps: int, batch: int, small: bool) -> dict:
                 continue  # training is the same as ddim_10's: only the sampler differs
             enc, head = build(node, small, images)
             enc, head = enc.to(device).train(), head.to(device).train()
-            opt = torch.optim.AdamW([*enc.parameters(), *head.parameters()], lr=1e-4)
             obs = obs_batch(batch, images, device)
             x0 = torch.rand(batch, 16, 14, device=device) * 2 - 1
             kp = torch.zeros(batch, 14, device=device)
-
-            def step(k=[0]):  # noqa: B006 - a step counter for the consistency curriculum
-                loss, _ = head.loss(x0, torch.cat([enc(obs), kp], -1), step=k[0])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                k[0] += 1
-
-            step()
-            ms = timed(step, steps, device)
+            ms = _train_step_ms(enc, head, obs, x0, kp, steps, device)
             res[f"{'images' if images else 'state'}_{name.split('_')[0] if name != 'consistency_1step' else 'consistency'}"] = round(
                 batch / (np.mean(ms) / 1000.0), 1)
     return res
