@@ -148,6 +148,7 @@ def main() -> None:
     p.add_argument("--train-steps", type=int, default=3)
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--small", action="store_true")
+    p.add_argument("--skip-train", action="store_true", help="latency only")
     args = p.parse_args()
     import bikc.builtins  # noqa: F401
 
@@ -156,8 +157,9 @@ def main() -> None:
                  "threads": torch.get_num_threads(), "small": args.small}
     devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
     for dev in devices:
-        out[dev.type] = {"latency_batch1": latency(dev, args.iters, args.small),
-                         f"train_samples_per_s_batch{args.batch}": throughput(dev, args.train_steps, args.batch, args.small)}
+        out[dev.type] = {"latency_batch1": latency(dev, args.iters, args.small)}
+        if not args.skip_train:
+            out[dev.type][f"train_samples_per_s_batch{args.batch}"] = throughput(dev, args.train_steps, args.batch, args.small)
         if dev.type == "cuda":
             out[dev.type]["device_name"] = torch.cuda.get_device_name()
     print(json.dumps(out, indent=2))
