@@ -114,3 +114,11 @@ def test_two_process_ddp_sees_disjoint_samples(shard, tmp_path):
     a, b = ({tuple(x) for x in r["ids"]} for r in ranks)
     assert a and b and not (a & b)  # disjoint samples
     assert len(ranks[0]["ids"]) == len(ranks[1]["ids"])  # the same number of batches on each rank
+
+
+def test_loader_workers_see_disjoint_episodes(shard):
+    dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, val_episodes=1, batch_size=8, num_workers=2))
+    dm.setup()
+    seen = [(int(e), int(t)) for batch in dm.train_dataloader() for e, t in zip(batch["episode"], batch["t"], strict=True)]
+    assert len(seen) == len(set(seen))  # no sample twice in an epoch
+    assert {e for e, _ in seen} == {0, 1}  # both training episodes, one per worker
