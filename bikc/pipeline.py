@@ -12,6 +12,7 @@ from omegaconf import DictConfig
 
 from bikc.config import STAGE_ORDER, save_config
 from bikc.errors import ConfigError, NotImplementedStageError
+from bikc.registry import to_container
 
 log = logging.getLogger("bikc")
 
@@ -75,7 +76,7 @@ def stage_record(ctx: RunContext) -> None:
     else:
         from tqdm import tqdm
 
-        task = to_plain(cfg.task)
+        task = to_container(cfg.task)
         spec = RecordSpec(
             task=task,
             episodes=cfg.data.episodes,
@@ -95,15 +96,12 @@ def stage_record(ctx: RunContext) -> None:
     atomic_write_text(ctx.run_dir / "record.json", json.dumps({"dataset": str(out), **summary}, indent=2) + "\n")
 
 
-def to_plain(node):
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
-
-
 def stage_label(ctx: RunContext) -> None:
     """Label the dataset with keyposes (a sidecar); skipped when labels with these settings exist."""
+    import dataclasses
     import json
+
+    from tqdm import tqdm
 
     from bikc.config import atomic_write_text
     from bikc.data.shards import read_manifest
@@ -111,25 +109,15 @@ def stage_label(ctx: RunContext) -> None:
 
     cfg = ctx.cfg
     folder = ctx.dataset or dataset_dir(cfg)
-    section = validate_section(to_plain(cfg.keyposes))
-    name = section.sidecar_name()
-    path = sidecar_path(folder, name)
+    section = validate_section(to_container(cfg.keyposes))
+    path = sidecar_path(folder, section.sidecar_name())
     manifest = read_manifest(folder)
-    shards = [r["sha256"] for r in manifest.get("shards", [])]
-    import dataclasses
-
-    if path.is_file() and "label" not in ctx.force:
-        old = read_sidecar(folder, name)
-        if old.get("settings") == dataclasses.asdict(section) and old.get("dataset", {}).get("shards") == shards:
-            log.info("label: %s is up to date; skipping (--force label to redo)", path)
-            summary = old["summary"]
-        else:
-            path = None
+    wanted = {"settings": dataclasses.asdict(section), "shards": [r["sha256"] for r in manifest.get("shards", [])]}
+    old = read_sidecar(folder, section.sidecar_name()) if path.is_file() and "label" not in ctx.force else {}
+    if old and {"settings": old.get("settings"), "shards": old.get("dataset", {}).get("shards")} == wanted:
+        log.info("label: %s is up to date; skipping (--force label to redo)", path)
+        summary = old["summary"]
     else:
-        path = None
-    if path is None:
-        from tqdm import tqdm
-
         with tqdm(total=manifest["episodes"], desc="label keyposes", unit="ep") as bar:
             path, summary = label_dataset(folder, section, advance=bar.update)
         log.info(
@@ -154,10 +142,10 @@ def _fit(ctx: RunContext, level: str) -> None:
     from bikc.models.trajectory_generator import TrajectoryGenerator
 
     cfg = ctx.cfg
-    section = to_plain(cfg[level])
-    train = to_plain(cfg.train)
+    section = to_container(cfg[level])
+    train = to_container(cfg.train)
     folder = ctx.dataset or dataset_dir(cfg)
-    labels = validate_section(to_plain(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
+    labels = validate_section(to_container(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
     keyposes = level == "keypose_predictor" or section.get("keypose", "next") != "none"
     cameras = list(cfg.task.cameras) if section["encoder"]["name"] != "state" else None
     spec = DataSpec(

@@ -20,6 +20,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import sys
+import types
 import typing
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -58,7 +59,7 @@ def _nested_dataclass(tp: Any) -> type | None:
         return tp
     # Optional[SomeDataclass]
     args = [a for a in typing.get_args(tp) if a is not type(None)]
-    if typing.get_origin(tp) in (typing.Union, getattr(__import__("types"), "UnionType", None)) and len(args) == 1:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
         return _nested_dataclass(args[0])
     return None
 

@@ -33,25 +33,16 @@ def main() -> int:
     setup_logging()
     from tqdm import tqdm
 
-    from bikc.config import apply_overrides, read_yaml
     from bikc.data.shards import read_manifest
-    from bikc.keyposes.label import label_dataset, validate_section
-    from bikc.registry import load_plugins, to_container
+    from bikc.keyposes.label import label_dataset, load_preset
+    from bikc.registry import load_plugins
 
     load_plugins(plugin_dirs())
     manifest = read_manifest(args.data)
-    preset = args.preset or REPO / "configs" / "keyposes" / f"{manifest.get('task')}.yaml"
-    node = read_yaml(preset, what="keypose preset") if Path(preset).is_file() else None
-    if node is None:
-        from omegaconf import OmegaConf
-
-        node = OmegaConf.create({})
-        print(f"note: no preset {preset}; using the built-in defaults", file=sys.stderr)
     extra = [f"identifier={{name: {args.identifier}}}"] if args.identifier else []
     extra += [f"merge={{name: {args.merge}}}"] if args.merge else []
     extra += [f"name={args.name}"] if args.name else []
-    apply_overrides(node, [*extra, *args.overrides])
-    section = validate_section(to_container(node))
+    section = load_preset(args.preset, manifest.get("task"), [*extra, *args.overrides], REPO)
     with tqdm(total=manifest["episodes"], desc="labelling", unit="ep") as bar:
         path, s = label_dataset(args.data, section, advance=bar.update)
     print(f"keyposes per episode: min {s['keyposes_min']} / mean {s['keyposes_mean']:.1f} / max {s['keyposes_max']}")

@@ -27,21 +27,16 @@ def main() -> int:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides, e.g. identifier.same_object_distance=0.1")
     args = p.parse_args()
     setup_logging()
-    from omegaconf import OmegaConf
     from tqdm import tqdm
 
-    from bikc.config import apply_overrides, read_yaml
     from bikc.data.shards import read_manifest
-    from bikc.keyposes.label import validate_section
+    from bikc.keyposes.label import load_preset
     from bikc.keyposes.score import score_identifier
-    from bikc.registry import load_plugins, to_container
+    from bikc.registry import load_plugins
 
     load_plugins(plugin_dirs())
     manifest = read_manifest(args.data)
-    preset = args.preset or REPO / "configs" / "keyposes" / f"{manifest.get('task')}.yaml"
-    node = read_yaml(preset, "keypose preset") if Path(preset).is_file() else OmegaConf.create({})
-    apply_overrides(node, [f"identifier={{name: {args.identifier}}}", *args.overrides])
-    section = validate_section(to_container(node))
+    section = load_preset(args.preset, manifest.get("task"), [f"identifier={{name: {args.identifier}}}", *args.overrides], REPO)
     with tqdm(total=manifest["episodes"], desc=f"scoring {args.identifier}", unit="ep") as bar:
         result = score_identifier(args.data, section, advance=bar.update)
     if args.per_episode:

@@ -26,6 +26,28 @@ from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
 SIDECAR_VERSION = 1
 
 
+def load_preset(preset: str | Path | None, task: str | None, overrides: list[str], repo: Path) -> KeyposeSection:
+    """Keypose settings from ``preset`` (default ``configs/keyposes/<task>.yaml`` under ``repo``, else the
+    built-in defaults) with ``key=value`` overrides applied, validated."""
+    import logging
+
+    from omegaconf import OmegaConf
+
+    from bikc.config import apply_overrides, read_yaml
+    from bikc.registry import to_container
+
+    path = Path(preset) if preset else repo / "configs" / "keyposes" / f"{task}.yaml"
+    if path.is_file():
+        node = read_yaml(path, what="keypose preset")
+    elif preset:
+        raise DataError(f"keypose preset not found: {path}")
+    else:
+        logging.getLogger(__name__).warning("no keypose preset %s for task %s; using the built-in defaults", path, task)
+        node = OmegaConf.create({})
+    apply_overrides(node, overrides)
+    return validate_section(to_container(node))
+
+
 def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:
     """Validate the section and its component nodes (rules, identifier, merge)."""
     from bikc.registry import validate_dataclass
