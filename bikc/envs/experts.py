@@ -120,6 +120,17 @@ def _wp(t, xyz, quat, g):
     return Waypoint(int(t), np.asarray(xyz, dtype=float), np.asarray(quat, dtype=float), float(g))
 
 
+def _pick(obj_xyz: np.ndarray, grasp: np.ndarray, quat: np.ndarray, jitter) -> list[Waypoint]:
+    """Approach from 9 cm above (jittered), descend slowly, settle, close, hold: t = 90 .. 175."""
+    return [
+        _wp(90, obj_xyz + [0, 0, 0.09] + jitter(), quat, OPEN),
+        _wp(130, grasp + [0, 0, 0.01], quat, OPEN),
+        _wp(145, grasp, quat, OPEN),
+        _wp(165, grasp, quat, CLOSED),
+        _wp(175, grasp, quat, CLOSED),
+    ]
+
+
 def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
     """Right gripper picks the cube from above (tilted), meets the left gripper mid-air, hands over."""
     cube = obj[:3].copy()
@@ -131,11 +142,7 @@ def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray
     grasp = cube + np.array([0.0, 0.0, P["cube_dz"]])
     right = [
         _wp(0, r0, rq0, OPEN),
-        _wp(90, cube + [0, 0, 0.09] + jitter(), r_pick, OPEN),
-        _wp(130, grasp + [0, 0, 0.01], r_pick, OPEN),
-        _wp(145, grasp, r_pick, OPEN),
-        _wp(165, grasp, r_pick, CLOSED),
-        _wp(175, grasp, r_pick, CLOSED),
+        *_pick(cube, grasp, r_pick, jitter),
         _wp(230, meet, r_pick, CLOSED),
         _wp(300, meet, r_pick, CLOSED),
         _wp(315, meet, r_pick, OPEN),
@@ -169,11 +176,7 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
     sock_grasp = socket + np.array([0.0, 0.0, -0.002])
     right = [
         _wp(0, r0, rq0, OPEN),
-        _wp(90, peg + [0, 0, 0.09] + jitter(), r_pick, OPEN),
-        _wp(130, peg_grasp + [0, 0, 0.01], r_pick, OPEN),
-        _wp(145, peg_grasp, r_pick, OPEN),
-        _wp(165, peg_grasp, r_pick, CLOSED),
-        _wp(175, peg_grasp, r_pick, CLOSED),
+        *_pick(peg, peg_grasp, r_pick, jitter),
         _wp(230, meet + [0.12, 0, P["ins_dz"]], r_pick, CLOSED),
         _wp(250, meet + [0.12, 0, P["ins_dz"]], r_pick, CLOSED),
         _wp(330, meet + [P["ins_dx"], 0, P["ins_dz"]], r_pick, CLOSED),
@@ -181,11 +184,7 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
     ]
     left = [
         _wp(0, l0, lq0, OPEN),
-        _wp(90, socket + [0, 0, 0.09] + jitter(), l_pick, OPEN),
-        _wp(130, sock_grasp + [0, 0, 0.01], l_pick, OPEN),
-        _wp(145, sock_grasp, l_pick, OPEN),
-        _wp(165, sock_grasp, l_pick, CLOSED),
-        _wp(175, sock_grasp, l_pick, CLOSED),
+        *_pick(socket, sock_grasp, l_pick, jitter),
         _wp(230, meet + [-0.12, 0, 0.0], l_pick, CLOSED),
         _wp(250, meet + [-0.12, 0, 0.0], l_pick, CLOSED),
         _wp(330, meet + [-0.06, 0, 0.0], l_pick, CLOSED),
@@ -197,8 +196,8 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
 # Offsets (m) tuned on joint replay with mujoco 4.0.1 (100 seeds each, see tests and the README):
 # cube_dz: mocap height over the cube centre at the grasp; hand_dx: left mocap behind the meet point at
 # the handover (finger overlap); hand_dz: left mocap below the meet point (the cube hangs about 1.3 cm
-# under the right mocap in the end-effector rollout, and sags a few mm more in joint replay); ins_dx / ins_dz: right mocap at the end of the insertion, relative to
-# the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower in its gripper).
+# under the right mocap in the end-effector rollout, and sags a few mm more in joint replay);
+# ins_dx / ins_dz: right mocap at the end of the insertion, relative to the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower in its gripper).
 P = {"cube_dz": 0.008, "hand_dx": -0.028, "hand_dz": -0.022, "ins_dx": 0.0, "ins_dz": 0.005}
 
 PLANS = {"transfer_cube": transfer_cube_plan, "insertion": insertion_plan}
