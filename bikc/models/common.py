@@ -51,11 +51,16 @@ def build_head(head_node: dict[str, Any], net_node: dict[str, Any], sample_shape
     return entry.cls(head_cfg, net=net, sample_shape=sample_shape, cond_dim=cond_dim, total_steps=total_steps)
 
 
-def to_tensor_batch(obs: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in obs.items():
-        if isinstance(v, dict):
-            out[k] = to_tensor_batch(v, device)
-        else:
-            out[k] = torch.as_tensor(v, device=device)
-    return out
+def encode_observation(encoder, normalizer, batch: dict[str, Any]) -> torch.Tensor:
+    """Encoder features of a raw batch: the state normalized with the model's own statistics, images as stored."""
+    obs = {"state": normalizer.normalize("state", batch["state"].float())}
+    if "images" in batch:
+        obs["images"] = batch["images"]
+    return encoder(obs)
+
+
+def adamw_with_cosine(params, settings: TrainSettings) -> dict[str, Any]:
+    """``configure_optimizers`` of both LightningModules: AdamW, warm-up then cosine to 0, stepped per step."""
+    opt = torch.optim.AdamW(params, lr=settings.lr, weight_decay=settings.weight_decay)
+    sched = cosine_with_warmup(opt, settings.warmup_steps, settings.max_steps)
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}

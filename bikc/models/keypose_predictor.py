@@ -16,7 +16,14 @@ import torchmetrics
 from torch import nn
 
 from bikc.data.datamodule import Normalizer
-from bikc.models.common import JOINTS, TrainSettings, build_encoder, build_head, cosine_with_warmup
+from bikc.models.common import (
+    JOINTS,
+    TrainSettings,
+    adamw_with_cosine,
+    build_encoder,
+    build_head,
+    encode_observation,
+)
 
 
 class KeyposePredictor(L.LightningModule):
@@ -46,11 +53,8 @@ class KeyposePredictor(L.LightningModule):
         self.val_mode_f1 = torchmetrics.classification.BinaryF1Score()
 
     def condition(self, batch: dict[str, Any]) -> torch.Tensor:
-        obs = {"state": self.normalizer.normalize("state", batch["state"].float())}
-        if "images" in batch:
-            obs["images"] = batch["images"]
         kcur = self.normalizer.normalize("keypose", batch["keypose_cur"].float())
-        return torch.cat([self.encoder(obs), kcur], dim=-1)
+        return torch.cat([encode_observation(self.encoder, self.normalizer, batch), kcur], dim=-1)
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -93,6 +97,4 @@ class KeyposePredictor(L.LightningModule):
             m.reset()
 
     def configure_optimizers(self):
-        opt = torch.optim.AdamW(self.parameters(), lr=self.settings.lr, weight_decay=self.settings.weight_decay)
-        sched = cosine_with_warmup(opt, self.settings.warmup_steps, self.settings.max_steps)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return adamw_with_cosine(self.parameters(), self.settings)

@@ -14,7 +14,14 @@ import torch
 import torchmetrics
 
 from bikc.data.datamodule import Normalizer
-from bikc.models.common import JOINTS, TrainSettings, build_encoder, build_head, cosine_with_warmup
+from bikc.models.common import (
+    JOINTS,
+    TrainSettings,
+    adamw_with_cosine,
+    build_encoder,
+    build_head,
+    encode_observation,
+)
 
 
 class TrajectoryGenerator(L.LightningModule):
@@ -41,10 +48,7 @@ class TrajectoryGenerator(L.LightningModule):
 
     # -- shared -----------------------------------------------------------------------------------
     def condition(self, batch: dict[str, Any]) -> torch.Tensor:
-        obs = {"state": self.normalizer.normalize("state", batch["state"].float())}
-        if "images" in batch:
-            obs["images"] = batch["images"]
-        feats = [self.encoder(obs)]
+        feats = [encode_observation(self.encoder, self.normalizer, batch)]
         if self.use_keypose:
             feats.append(self.normalizer.normalize("keypose", batch["keypose_next"].float()))
         return torch.cat(feats, dim=-1)
@@ -75,6 +79,4 @@ class TrajectoryGenerator(L.LightningModule):
         self.val_mse.reset()
 
     def configure_optimizers(self):
-        opt = torch.optim.AdamW(self.parameters(), lr=self.settings.lr, weight_decay=self.settings.weight_decay)
-        sched = cosine_with_warmup(opt, self.settings.warmup_steps, self.settings.max_steps)
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+        return adamw_with_cosine(self.parameters(), self.settings)
