@@ -7,7 +7,8 @@ work starts. Overrides:
 * ``key.sub=value``: set one value (the value is parsed as YAML: ``3``, ``true``, ``[1, 2]``, ``null``);
 * ``key=@path/to/fragment.yaml``: replace the whole node with the fragment, so stale keys of the old
   node (a previous head's settings, say) do not survive;
-* ``key={name: ddpm}``: replace the whole node with an inline mapping.
+* ``key={name: ddpm}``: replace the whole node with an inline mapping;
+* ``task=insertion``: switch the task, keeping the task settings (cameras, resolution, ...).
 """
 
 from __future__ import annotations
@@ -133,6 +134,33 @@ class TrainSection:
 
 
 @dataclass
+class EvaluateSection:
+    """Closed-loop evaluation (the ``evaluate`` stage and tools/eval.py)."""
+
+    episodes: int = 50  # rollouts per evaluation seed block
+    seeds: int = 3  # evaluation seed blocks S (paper: 3); block s uses seeds EVAL_SEED_BASE + s * episodes + i
+    workers: int = 2  # rollout processes
+    batch_size: int = 1  # envs stepped together per process (1: latency as one robot sees it)
+    checkpoint: Literal["last", "best"] = "last"
+    ema: bool = True  # evaluate the EMA weights (what validation used)
+    device: str = "auto"  # auto: cuda when there is one
+    eps: float = 0.06  # keypose reached: per-arm L2 over 7 joint values (paper: 0.06 in sim)
+    mode_threshold: float = 0.5  # P(m = 1) above which a predicted keypose is in coordination mode
+    execution: Literal["chunk", "temporal_ensemble"] = "chunk"  # flat policies: chunks or ACT's ensemble
+    ensemble_m: float = 0.01  # temporal ensembling weight exp(-m i) (ACT)
+    videos: int = 2  # MP4s (and TensorBoard GIFs) of the first rollouts
+    video_resolution: list[int] = field(default_factory=lambda: [240, 320])
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1 or self.seeds < 1 or self.workers < 1 or self.batch_size < 1:
+            raise ValueError("evaluate.episodes, evaluate.seeds, evaluate.workers and evaluate.batch_size must be >= 1")
+        if self.eps <= 0:
+            raise ValueError(f"evaluate.eps must be > 0, got {self.eps}")
+        if not 0.0 < self.mode_threshold < 1.0:
+            raise ValueError(f"evaluate.mode_threshold must lie in (0, 1), got {self.mode_threshold}")
+
+
+@dataclass
 class BikcConfig:
     """The whole run config: one YAML per method (configs/<method>.yaml)."""
 
@@ -148,6 +176,7 @@ class BikcConfig:
     keypose_predictor: KeyposePredictorSection | None = field(default_factory=KeyposePredictorSection)
     trajectory: TrajectorySection = field(default_factory=TrajectorySection)
     train: TrainSection = field(default_factory=TrainSection)
+    evaluate: EvaluateSection = field(default_factory=EvaluateSection)
 
     def __post_init__(self) -> None:
         if len(set(self.stages)) != len(self.stages):
@@ -224,6 +253,10 @@ def parse_override(text: str) -> tuple[str, Any, bool]:
 def apply_overrides(cfg: DictConfig, overrides: Iterable[str]) -> DictConfig:
     for text in overrides:
         key, value, replace = parse_override(text)
+        if key == "task" and isinstance(value, str):
+            # task=insertion switches the task and keeps its settings (cameras, resolution): every task
+            # shares one settings class, so no stale keys can survive
+            key, replace = "task.name", False
         try:
             OmegaConf.update(cfg, key, value, merge=not replace, force_add=True)
         except OmegaConfBaseException as err:

@@ -11,7 +11,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from bikc.config import STAGE_ORDER, save_config
-from bikc.errors import ConfigError, NotImplementedStageError
+from bikc.errors import BikcError, ConfigError
 from bikc.registry import to_container
 
 log = logging.getLogger("bikc")
@@ -27,11 +27,23 @@ class RunContext:
 
 StageFn = Callable[[RunContext], None]
 
-# Stage name -> implementation. A stage that is listed in STAGE_ORDER but has no implementation yet
-# fails loudly (never a silent success); each lands with the issue that builds it.
-PLANNED = {
-    "evaluate": "closed-loop evaluation (issue 6)",
-    "report": "results table and plots (issue 6)",
+# The config sections each stage's output depends on (its own and everything upstream). A stage whose
+# recorded key matches is skipped; one whose key changed is redone, and the stages after it with it.
+# record and label check their outputs in the dataset folder themselves.
+STAGE_INPUTS: dict[str, tuple[str, ...]] = {
+    "fit_keypose": ("seed", "task", "data", "keyposes", "keypose_predictor", "train"),
+    "fit_trajectory": ("seed", "task", "data", "keyposes", "trajectory", "train"),
+    "evaluate": ("seed", "task", "data", "keyposes", "keypose_predictor", "trajectory", "train", "evaluate"),
+    "report": ("seed", "task", "data", "keyposes", "keypose_predictor", "trajectory", "train", "evaluate"),
+}
+# Stages whose outputs a stage reads: when one of them ran, this one runs again too.
+STAGE_DEPENDS: dict[str, tuple[str, ...]] = {"evaluate": ("fit_keypose", "fit_trajectory"), "report": ("evaluate",)}
+# What a stage writes in the run folder (moved aside, never deleted, when its inputs change).
+STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "fit_keypose": ("keypose_predictor",),
+    "fit_trajectory": ("trajectory",),
+    "evaluate": ("eval", "results.json"),
+    "report": ("results.md", "report"),
 }
 
 
@@ -55,7 +67,9 @@ def dataset_dir(cfg: DictConfig) -> Path:
     """The dataset folder a config trains on: ``data.path``, or one named by the recording settings."""
     if cfg.data.path:
         return Path(cfg.data.path)
-    cams = "-".join(cfg.task.cameras) or "state"
+    if not cfg.task.cameras:  # low-dim recordings: nothing rendered, so no resolution in the name
+        return Path(cfg.data.root) / f"{cfg.task.name}_state"
+    cams = "-".join(cfg.task.cameras)
     h, w = cfg.task.resolution
     return Path(cfg.data.root) / f"{cfg.task.name}_{cams}_{h}x{w}_{cfg.task.render_quality}"
 
@@ -168,7 +182,7 @@ def _fit(ctx: RunContext, level: str) -> None:
     trainer = make_trainer(out, max_steps=train["max_steps"], monitor=monitor, devices=train["devices"],
                            accelerator=train["accelerator"], grad_clip=train["grad_clip"],
                            val_every_steps=train["val_every_steps"], ema=train["ema"])
-    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.is_file() and level not in ctx.force else None)
+    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.is_file() else None)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     atomic_write_text(out / "fit.json", json.dumps({"steps": trainer.global_step, "metrics": metrics,
                                                      "best": trainer.checkpoint_callback.best_model_path}, indent=2) + "\n")
@@ -183,29 +197,191 @@ def stage_fit_trajectory(ctx: RunContext) -> None:
     _fit(ctx, "trajectory")
 
 
+def _checkpoint(level_dir: Path, which: str) -> Path:
+    """``last.ckpt`` or the best checkpoint a fit stage recorded in its fit.json."""
+    import json
+
+    fit = level_dir / "fit.json"
+    if which == "best" and fit.is_file():
+        best = json.loads(fit.read_text()).get("best")
+        if best and Path(best).is_file():
+            return Path(best)
+    path = level_dir / "checkpoints" / "last.ckpt"
+    if not path.is_file():
+        raise BikcError(f"no checkpoint at {path}: run the fit stages first (stages=[..., fit_trajectory, evaluate])")
+    return path
+
+
+def run_policy(cfg: DictConfig, run_dir: Path):
+    """The deployed policy of a run folder's checkpoints, and the trajectory generator's step."""
+    from bikc.policy.load import build_policy
+
+    ev = to_container(cfg.evaluate)
+    kp = _checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]) if cfg.trajectory.keypose != "none" else None
+    policy = build_policy(ev, _checkpoint(run_dir / "trajectory", ev["checkpoint"]), kp,
+                          n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
+    return policy, policy.generator.checkpoint_step
+
+
+def stage_evaluate(ctx: RunContext) -> None:
+    """Closed-loop rollouts on evaluation seeds (S blocks of N), logged to TensorBoard; results.json."""
+    from tqdm import tqdm
+
+    from bikc.data.shards import read_manifest
+    from bikc.results import evaluate_blocks, flat_hparams, log_evaluation, write_results
+
+    cfg = ctx.cfg
+    policy, step = run_policy(cfg, ctx.run_dir)
+    ev = to_container(cfg.evaluate)
+    folder = ctx.dataset or dataset_dir(cfg)
+    manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
+    total = ev["episodes"] * ev["seeds"]
+    start = time.time()
+    with tqdm(total=total, desc=f"evaluate {cfg.method}", unit="rollout") as bar:
+        results = evaluate_blocks(policy, to_container(cfg.task), ev, ctx.run_dir / "eval" / "videos", manifest,
+                                  plugin_dirs=list(cfg.plugin_dirs), plugins=list(cfg.plugins), advance=bar.update)
+    results.update({"method": cfg.method, "run": str(ctx.run_dir), "checkpoint_step": step,
+                    "eval_seconds": time.time() - start})
+    write_results(ctx.run_dir, results)
+    log_evaluation(ctx.run_dir / "eval" / "tensorboard", results, step,
+                   hparams=flat_hparams({k: to_container(cfg[k]) if k != "method" else cfg.method
+                                         for k in ("method", "trajectory", "train", "evaluate")}))
+    a = results["aggregate"]
+    log.info("evaluate: overall %.1f%% over %d rollouts; %s; latency %.1f ms; %.0f s",
+             100 * a["overall"]["mean"], a["rollouts"],
+             ", ".join(f"{k} {100 * v['mean']:.0f}%" for k, v in a["stages"].items()),
+             a["latency_ms"]["mean"] or float("nan"), results["eval_seconds"])
+
+
+def stage_report(ctx: RunContext) -> None:
+    """results.md (the paper-style table of this run) and plots of predicted against labelled keyposes."""
+    from bikc.config import atomic_write_text
+    from bikc.results import TABLE_NOTE, markdown_table, read_results
+
+    cfg = ctx.cfg
+    results = read_results(ctx.run_dir)
+    if results is None:
+        raise BikcError(f"{ctx.run_dir}/results.json is missing: run the evaluate stage first")
+    stamps = read_stamps(ctx.run_dir)
+    wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0
+    title = f"# {cfg.method} on {cfg.task.name}\n\nRun: `{ctx.run_dir}`; trajectory generator at step {results.get('checkpoint_step')}.\n\n"
+    text = title + markdown_table([{"method": cfg.method, "results": results, "wall_minutes": wall}]) + "\n" + TABLE_NOTE
+    if cfg.trajectory.keypose != "none":
+        from bikc.keyposes.label import validate_section
+        from bikc.results_plots import plot_predicted_keyposes
+
+        labels = validate_section(to_container(cfg.keyposes)).sidecar_name()
+        png = plot_predicted_keyposes(ctx.run_dir, ctx.dataset or dataset_dir(cfg), labels, cfg.train.val_episodes,
+                                      to_container(cfg.evaluate))
+        text += f"\nPredicted against labelled keyposes on a held-out demonstration: `{png.relative_to(ctx.run_dir)}`\n"
+    atomic_write_text(ctx.run_dir / "results.md", text)
+    log.info("report: %s", ctx.run_dir / "results.md")
+    print(markdown_table([{"method": cfg.method, "results": results, "wall_minutes": wall}]), end="")
+
+
 STAGES: dict[str, StageFn] = {
     "record": stage_record,
     "label": stage_label,
     "fit_keypose": stage_fit_keypose,
     "fit_trajectory": stage_fit_trajectory,
+    "evaluate": stage_evaluate,
+    "report": stage_report,
 }
 
 
+# -- skipping and invalidation -------------------------------------------------------------------
+def stage_key(cfg: DictConfig, stage: str) -> str | None:
+    """A hash of the config sections ``stage`` depends on (None: the stage checks its outputs itself)."""
+    import hashlib
+    import json
+
+    if stage not in STAGE_INPUTS:
+        return None
+    parts = {k: to_container(cfg[k]) if hasattr(cfg[k], "keys") else cfg[k] for k in STAGE_INPUTS[stage]}
+    for k in ("num_workers", "devices", "accelerator", "val_every_steps"):
+        parts["train"].pop(k, None)  # how training runs, not what it learns
+    if stage == "fit_trajectory":
+        parts["trajectory"].pop("n_action_steps", None)  # a deployment setting
+        if cfg.trajectory.keypose == "none":
+            parts.pop("keyposes")
+    for k in ("workers",):
+        if isinstance(parts.get("evaluate"), dict):
+            parts["evaluate"].pop(k, None)
+    parts["data"] = str(dataset_dir(cfg))
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def read_stamps(run_dir: Path) -> dict[str, dict]:
+    import json
+
+    path = run_dir / "stages.json"
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return {}
+
+
+def _write_stamps(run_dir: Path, stamps: dict[str, dict]) -> None:
+    import json
+
+    from bikc.config import atomic_write_text
+
+    atomic_write_text(run_dir / "stages.json", json.dumps(stamps, indent=2) + "\n")
+
+
+def _move_aside(run_dir: Path, stage: str) -> list[str]:
+    """Rename a stage's outputs to <name>.replaced-<time> (nothing is deleted)."""
+    moved = []
+    tag = time.strftime("%Y%m%d-%H%M%S")
+    for name in STAGE_OUTPUTS.get(stage, ()):
+        path = run_dir / name
+        if path.exists():
+            path.rename(run_dir / f"{name}.replaced-{tag}")
+            moved.append(name)
+    return moved
+
+
 def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:
-    """Create the run folder, save the resolved config, run each stage of ``cfg.stages`` in order."""
+    """Create (or reopen) the run folder, save the resolved config, run each stage of ``cfg.stages``.
+
+    In a reopened run folder (``run.name=<existing>``) a fit, evaluate or report stage that finished with
+    the same inputs is skipped (``--force STAGE`` redoes it); one whose inputs changed is redone after
+    its old outputs are moved aside; an interrupted fit resumes from its last checkpoint.
+    """
     force = set(force or ())
     check_stages(cfg, force)
     run_dir = make_run_dir(cfg)
     save_config(cfg, run_dir)
     log.info("run folder: %s (resolved config saved as config.yaml)", run_dir)
     ctx = RunContext(cfg=cfg, run_dir=run_dir, force=frozenset(force))
+    stamps = read_stamps(run_dir)
+    ran: set[str] = set()
     for stage in cfg.stages:
-        fn = STAGES.get(stage)
-        if fn is None:
-            raise NotImplementedStageError(
-                f"not implemented yet: {stage} ({PLANNED.get(stage, 'no issue filed')}). "
-                f"Run the stages that exist by listing them: stages=[...]"
-            )
+        key = stage_key(cfg, stage)
+        old = stamps.get(stage)
+        upstream = [d for d in STAGE_DEPENDS.get(stage, ()) if d in ran]
+        if key is not None and old is not None:
+            finished = "finished" in old
+            if old.get("key") == key and stage not in force and not upstream:
+                if finished:
+                    log.info("stage %s: done with this config (%s); skipping (--force %s to redo)", stage, old["finished"], stage)
+                    continue
+                log.info("stage %s: resuming an interrupted run with the same config", stage)
+            else:
+                reason = "forced" if stage in force else f"{', '.join(upstream)} was redone" if upstream else "its config changed"
+                moved = _move_aside(run_dir, stage)
+                kept = f"; the old outputs are kept as {', '.join(m + '.replaced-*' for m in moved)}" if moved else ""
+                log.info("stage %s: redoing it (%s)%s", stage, reason, kept)
         log.info("stage %s", stage)
-        fn(ctx)
+        tic = time.time()
+        if key is not None:
+            stamps[stage] = {"key": key, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+            _write_stamps(run_dir, stamps)
+        STAGES[stage](ctx)
+        ran.add(stage)
+        if key is not None:
+            stamps[stage].update({"finished": time.strftime("%Y-%m-%d %H:%M:%S"), "seconds": round(time.time() - tic, 1)})
+            _write_stamps(run_dir, stamps)
     return run_dir

@@ -5,13 +5,12 @@ method: bikc_plus
 seed: 0
 plugins: []            # extra plugin modules to import (files in plugin_dirs are loaded by themselves)
 plugin_dirs: [plugins]
-# The pipeline, in order. Each stage lands with its issue; until then fit.py stops at it with
-# "not implemented yet: <stage>".
+# The pipeline, in order; in a reopened run folder (run.name=<existing>) finished stages are skipped.
 stages: [record, label, fit_keypose, fit_trajectory, evaluate, report]
 run:
   root: runs           # run folders: runs/<task>/<method>/<time>
   name: null           # default: the start time
-task:                  # swap tasks with task=@configs/task/insertion.yaml
+task:                  # switch tasks with task=insertion (keeps these settings)
   name: transfer_cube
   cameras: [top]
   resolution: [240, 320]   # the paper's DownRes of its 480x640 top camera
@@ -34,7 +33,7 @@ keyposes:              # paper Sec. IV-B; per-task presets: keyposes=@configs/ke
   principles: [1, 2, 3]
   handover_max_gap: 25
   fill_gap: 5
-  objects: [cube]
+  objects: []          # [] = the task's objects (so task=insertion needs no other change)
   surfaces: [table]
 
 keypose_predictor:     # paper Sec. IV-C: shared encoder, keypose head + MLP mode head
@@ -76,3 +75,14 @@ train:                 # paper Sec. IV-E / appendix C
   val_episodes: 5
   num_workers: 2
   ema: true            # EMA weights for evaluation (separate from the consistency teacher, mu = 0)
+
+evaluate:              # closed loop on evaluation seeds (disjoint from the demos' seeds)
+  episodes: 50         # rollouts per seed block
+  seeds: 3             # seed blocks (paper: 3); results are mean +- std over blocks
+  workers: 2
+  batch_size: 1        # envs per worker stepped together (1: latency as one robot sees it)
+  checkpoint: last
+  eps: 0.06            # keypose reached: per-arm L2 over 7 joint values (paper: 0.06 in sim)
+  mode_threshold: 0.5
+  execution: chunk        # execute n_action_steps of each generated chunk
+  videos: 2

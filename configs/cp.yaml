@@ -8,7 +8,7 @@ stages: [record, fit_trajectory, evaluate, report]
 run:
   root: runs           # run folders: runs/<task>/<method>/<time>
   name: null           # default: the start time
-task:                  # swap tasks with task=@configs/task/insertion.yaml
+task:                  # switch tasks with task=insertion (keeps these settings)
   name: transfer_cube
   cameras: [top]
   resolution: [240, 320]   # the paper's DownRes of its 480x640 top camera
@@ -50,3 +50,14 @@ train:                 # paper Sec. IV-E / appendix C
   val_episodes: 5
   num_workers: 2
   ema: true            # EMA weights for evaluation (separate from the consistency teacher, mu = 0)
+
+evaluate:              # closed loop on evaluation seeds (disjoint from the demos' seeds)
+  episodes: 50         # rollouts per seed block
+  seeds: 3             # seed blocks (paper: 3); results are mean +- std over blocks
+  workers: 2
+  batch_size: 1        # envs per worker stepped together (1: latency as one robot sees it)
+  checkpoint: last
+  eps: 0.06            # keypose reached: per-arm L2 over 7 joint values (paper: 0.06 in sim)
+  mode_threshold: 0.5
+  execution: chunk        # execute n_action_steps of each generated chunk
+  videos: 2

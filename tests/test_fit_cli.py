@@ -9,9 +9,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def fit(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+def fit(*args: str, cwd: Path = REPO, tool: str = "fit.py", timeout: int = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, str(REPO / "tools" / "fit.py"), *args], cwd=cwd, capture_output=True, text=True, timeout=120
+        [sys.executable, str(REPO / "tools" / tool), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout
     )
 
 
@@ -28,10 +28,10 @@ def test_misspelled_head_hints():
     assert "did you mean 'consistency'" in out.stderr and "Traceback" not in out.stderr
 
 
-def test_unbuilt_stage_fails_loudly_after_saving_config(tmp_path):
+def test_evaluate_without_checkpoints_fails_clearly_after_saving_config(tmp_path):
     out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path}", "run.name=r1", "stages=[evaluate]")
-    assert out.returncode == 2
-    assert "not implemented yet: evaluate" in out.stderr
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "no checkpoint at" in out.stderr and "run the fit stages first" in out.stderr
     assert (tmp_path / "transfer_cube" / "bikc_plus" / "r1" / "config.yaml").is_file()
 
 
@@ -101,15 +101,19 @@ def test_plugin_dir_from_config_selects_a_plugin_head(tmp_path):
     assert out.returncode == 2 and "gain_head.py failed to import: ValueError: boom" in out.stderr
 
 
-def test_end_to_end_record_label_fit_on_a_tiny_state_config(tmp_path):
-    small = "{name: unet1d, down_dims: [16, 32, 64]}"
-    out = fit(
-        "--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
-        "run.name=e2e", "stages=[record, label, fit_keypose, fit_trajectory]", "data.episodes=3", "data.workers=1",
-        "task.cameras=[]", "keypose_predictor.encoder={name: state}", "trajectory.encoder={name: state}",
-        f"keypose_predictor.network={small}", f"trajectory.network={small}", "train.max_steps=3", "train.batch_size=8",
-        "train.val_episodes=1", "train.num_workers=0", "train.warmup_steps=1", "train.accelerator=cpu", "train.val_every_steps=3",
-    )
+TINY_STATE = (
+    "task.cameras=[]", "keypose_predictor.encoder={name: state}", "trajectory.encoder={name: state}",
+    "keypose_predictor.network={name: mlp, hidden_dims: [32]}", "trajectory.network={name: mlp, hidden_dims: [32]}",
+    "train.max_steps=3", "train.batch_size=8", "train.val_episodes=1", "train.num_workers=0", "train.warmup_steps=1",
+    "train.accelerator=cpu", "train.val_every_steps=3", "evaluate.episodes=2", "evaluate.seeds=1", "evaluate.workers=1",
+    "evaluate.videos=1", "evaluate.video_resolution=[48,64]", "evaluate.device=cpu",
+)
+
+
+def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
+    common = ("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
+              "run.name=e2e", "data.episodes=3", "data.workers=1", *TINY_STATE)
+    out = fit(*common)
     assert out.returncode == 0, out.stderr[-3000:]
     run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "e2e"
     for level, metric in (("keypose_predictor", "val/keypose_l2"), ("trajectory", "val/action_mse")):
@@ -117,3 +121,70 @@ def test_end_to_end_record_label_fit_on_a_tiny_state_config(tmp_path):
         assert info["steps"] == 3 and metric in info["metrics"]
         assert (run / level / "checkpoints" / "last.ckpt").is_file()
         assert list((run / level / "tensorboard").glob("events.out.tfevents.*"))
+    res = json.loads((run / "results.json").read_text())
+    a = res["aggregate"]
+    assert a["rollouts"] == 2 and len(res["episodes"]) == 2 and set(a["stages"]) == {"grasp", "lift", "transfer"}
+    assert 0.0 <= a["overall"]["mean"] <= 1.0 and a["latency_ms"]["mean"] > 0
+    assert all(e["policy"]["keyposes_predicted"] >= 1 for e in res["episodes"])  # the hierarchical controller ran
+    assert all(e["seed"] >= 1_000_000_000 for e in res["episodes"])  # evaluation seeds, never demo seeds
+    assert (run / "eval" / "videos").glob("*.mp4") and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
+    md = (run / "results.md").read_text()
+    assert "| bikc_plus |" in md and "overall (%)" in md and list((run / "report").glob("keyposes_*.png"))
+    assert "overall (%)" in out.stdout  # the table is printed
+    ckpt = run / "trajectory" / "checkpoints" / "last.ckpt"
+    mtime = ckpt.stat().st_mtime_ns
+
+    out = fit(*common)  # same config, same run folder: every stage is skipped
+    assert out.returncode == 0, out.stderr[-3000:]
+    for stage in ("fit_keypose", "fit_trajectory", "evaluate", "report"):
+        assert f"stage {stage}: done with this config" in out.stderr
+    assert ckpt.stat().st_mtime_ns == mtime
+
+    out = fit(*common, "evaluate.eps=0.1")  # a deployment setting: only evaluate and report run again
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "stage fit_trajectory: done with this config" in out.stderr and ckpt.stat().st_mtime_ns == mtime
+    assert "stage evaluate: redoing it (its config changed)" in out.stderr and "report: redoing it (evaluate was redone)" in out.stderr
+    assert list(run.glob("results.json.replaced-*")) and (run / "results.json").is_file()
+
+    out = fit(*common, "trajectory.network={name: mlp, hidden_dims: [16]}")  # the model changed: retrain it
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "stage fit_keypose: done with this config" in out.stderr
+    assert "stage fit_trajectory: redoing it (its config changed)" in out.stderr
+    assert "stage evaluate: redoing it (fit_trajectory was redone)" in out.stderr
+    assert list(run.glob("trajectory.replaced-*/checkpoints/last.ckpt"))  # the old model is kept, not deleted
+    assert (run / "trajectory" / "checkpoints" / "last.ckpt").is_file()
+
+    out = fit(*common, "--force", "evaluate", "trajectory.network={name: mlp, hidden_dims: [16]}")  # options and overrides mix
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "stage fit_trajectory: done with this config" in out.stderr and "stage evaluate: redoing it (forced)" in out.stderr
+
+    # tools/eval.py on the run's checkpoints, and tools/compare.py over the method folder
+    out = fit("--run", str(run), "evaluate.episodes=1", "--out", str(tmp_path / "ev"), tool="eval.py")
+    assert out.returncode == 0, out.stderr[-3000:]
+    ev = json.loads((tmp_path / "ev" / "results.json").read_text())
+    assert ev["aggregate"]["rollouts"] == 1 and "| bikc_plus |" in out.stdout
+    out = fit(str(run.parent), "--out", str(tmp_path / "cmp" / "table"), tool="compare.py")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "## transfer_cube" in out.stdout and "| bikc_plus |" in out.stdout
+    assert (tmp_path / "cmp" / "table.md").is_file() and (tmp_path / "cmp" / "table_transfer_cube.png").stat().st_size > 1000
+
+
+def test_end_to_end_tiny_image_config(tmp_path):
+    """Images from the top camera at 32x40, a narrow ResNet-18, one short epoch, 2 rollouts."""
+    enc = "{name: resnet18, width: 8, feature_dim: 16, crop_ratio: 0.9}"
+    out = fit("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
+              "run.name=img", "data.episodes=2", "data.workers=1", "task.resolution=[32,40]", *TINY_STATE[1:],
+              f"keypose_predictor.encoder={enc}", f"trajectory.encoder={enc}", "train.max_steps=2", "train.val_every_steps=2",
+              "evaluate.videos=0", timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "img"
+    res = json.loads((run / "results.json").read_text())
+    assert res["aggregate"]["rollouts"] == 2 and res["checkpoint_step"] == 2
+    cfg = (run / "config.yaml").read_text()
+    assert "cameras:\n  - top" in cfg and "name: resnet18" in cfg
+
+
+def test_task_shorthand_switches_the_task_and_keeps_its_settings():
+    out = fit("--config", "configs/state/bikc_plus.yaml", "task=insertion", "--print-config")
+    assert out.returncode == 0, out.stderr
+    assert "name: insertion" in out.stdout and "cameras: []" in out.stdout

@@ -15,12 +15,12 @@ class HoldPolicy:
         self.n = n
 
     def act(self, obs):
-        return np.repeat(obs["qpos"][:, None, :], 10, axis=1)
+        return obs["qpos"].copy()
 
 
 class BadShapePolicy(HoldPolicy):
     def act(self, obs):
-        return np.zeros((obs["qpos"].shape[0], 4, 13))
+        return np.zeros((obs["qpos"].shape[0], 13))
 
 
 def test_expert_on_two_seeds_with_two_workers(tmp_path):
@@ -47,5 +47,5 @@ def test_a_policy_that_does_nothing_reaches_no_stage():
 
 def test_bad_chunk_shape_is_reported():
     spec = RolloutSpec(task={**TASK, "cameras": []}, seeds=[1_000_000_000], max_steps=5)
-    with pytest.raises(ValueError, match=r"must return \(B=1, H, 14\)"):
+    with pytest.raises(ValueError, match=r"must return \(B=1, 14\)"):
         evaluate(BadShapePolicy(), spec)

@@ -37,7 +37,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--print-config", action="store_true", help="validate, print the resolved config and exit")
     p.add_argument("--list", action="store_true", help="print every registered component and exit")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # options may come after the overrides
     if not args.list and args.config is None:
         p.error("--config is required (e.g. --config configs/bikc_plus.yaml), or use --list")
     return args

@@ -70,7 +70,8 @@ def interpolate(waypoints: Sequence[Waypoint], t: int) -> tuple[np.ndarray, np.n
 class EndEffectorSim:
     """The task's end-effector model: grippers follow two mocap bodies through weld constraints."""
 
-    def __init__(self, task: type[AlohaTask], torquescale: float = 20.0, render_quality: str = "fast") -> None:
+    def __init__(self, task: type[AlohaTask], torquescale: float = 20.0, render_quality: str = "fast",
+                 roll_stiffness: float = 1.0) -> None:
         from dm_control import mujoco
 
         self.physics = mujoco.Physics.from_xml_path(str(assets_dir() / task.ee_xml))
@@ -81,6 +82,13 @@ class EndEffectorSim:
         self.physics.model.eq_data[:, WELD_TORQUESCALE] = torquescale
         self.n_substeps = int(round(0.02 / self.physics.model.opt.timestep))
         m = self.physics.model
+        # With the wrist straight, forearm roll and wrist rotation turn about nearly the same axis: the
+        # weld fixes their sum, not their difference, which drifted freely and in ~1 episode of 7 wound
+        # both to their +-pi limits (the same gripper pose, far away in joint space: a needless mode in the
+        # demonstrations). A weak spring towards 0 on these two joints (of the end-effector model only)
+        # removes that drift: 0 of 64 seeds wind up, and the joint replays still all succeed.
+        rolls = [m.name2id(f"vx300s_{s}/{j}", "joint") for s in ("left", "right") for j in ("forearm_roll", "wrist_rotate")]
+        m.jnt_stiffness[rolls] = roll_stiffness
         self._gripper_body = [m.name2id(f"vx300s_{s}/gripper_link", "body") for s in ("left", "right")]
         self.contacts = ContactMap(self.physics, task.entities, task.geom_entity)
 

@@ -3,10 +3,16 @@
 A policy is any object with
 
 * ``reset(n)``: start ``n`` new episodes (one per env of the batch);
-* ``act(obs) -> (B, H, 14)``: an action chunk per env from batched observations ``obs`` (``qpos``,
-  ``qvel``, ``object_state`` as (B, D) arrays, ``images`` as {camera: (B, H, W, 3)}, ``t`` and ``seed``
-  as (B,)). The runner executes the whole chunk, then asks again, so a policy picks its own execution
-  horizon (a chunk of 8 from a generated 16, or 1 for temporal ensembling).
+* ``act(obs) -> (B, 14)``: the next action of every env from batched observations ``obs`` (``qpos``,
+  ``qvel``, ``object_state`` as (B, D) arrays, ``images`` as {camera: (B, H, W, 3)}, ``t``, ``seed`` and
+  ``active`` as (B,); envs whose episode has ended are inactive and their action is ignored). The
+  runner calls it every control step (50 Hz); a policy keeps its own queue of actions (8 of a generated
+  chunk of 16, say) and runs its networks only when it needs a new chunk.
+
+Optional: ``inference_log() -> (calls_ms, per_env_seconds)``, the wall time of each network call and
+the inference seconds spent on each env of the batch (what latency and duration are measured from; a
+policy without it is timed around ``act``), and ``episode_info(i) -> dict`` (kept in the results, e.g.
+the keyposes a hierarchical policy predicted).
 
 Seeds are split over worker processes started with the spawn method; each builds its own env and GL
 context and runs its seeds in batches. The result has per-stage success (conditional and cumulative),
@@ -19,7 +25,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -49,6 +55,9 @@ class RolloutSpec:
     video_dir: str | None = None
     video_camera: str = "top"
     video_resolution: tuple[int, int] = (240, 320)
+    threads: int | None = None  # torch threads per worker (None: leave torch's default)
+    plugin_dirs: list[str] | None = None  # loaded in each worker before the policy is unpickled
+    plugins: list[str] | None = None
 
 
 def _stack_obs(obs_list: list[dict[str, Any]], t: np.ndarray, seeds: np.ndarray) -> dict[str, Any]:
@@ -73,6 +82,10 @@ def _write_video(path: Path, frames: list[np.ndarray]) -> None:
 
 def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpec, video_seeds: set[int]) -> tuple[list[dict], list[float]]:
     """Roll out ``len(seeds)`` episodes in lockstep on ``envs[: len(seeds)]``."""
+    from dm_control.rl.control import PhysicsError
+
+    from bikc.envs.metrics import episode_stages
+
     n = len(seeds)
     envs = envs[:n]
     T = spec.max_steps or envs[0].cfg.episode_len
@@ -80,14 +93,17 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     start = time.time()
     obs = [env.reset(s) for env, s in zip(envs, seeds, strict=True)]
     policy.reset(n)
-    flags = [[] for _ in range(n)]
+    flags: list[list[np.ndarray]] = [[] for _ in range(n)]
     done = np.zeros(n, dtype=bool)
     t = np.zeros(n, dtype=np.int64)
     ended_at = np.full(n, T)
     wall = np.zeros(n)
     frames: dict[int, list[np.ndarray]] = {i: [] for i, s in enumerate(seeds) if s in video_seeds}
-    latencies: list[float] = []
+    call_ms: list[float] = []
+    env_infer_s = np.zeros(n)
+    unstable = np.zeros(n, dtype=bool)
     seeds_arr = np.asarray(seeds)
+    logs_itself = hasattr(policy, "inference_log")
 
     def capture(i: int) -> None:
         if i in frames:
@@ -97,33 +113,43 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     for i in frames:
         capture(i)
     while not done.all():
+        batch = _stack_obs(obs, t.copy(), seeds_arr)
+        batch["active"] = ~done
         tic = time.perf_counter()
-        chunk = np.asarray(policy.act(_stack_obs(obs, t.copy(), seeds_arr)))
-        latencies.append((time.perf_counter() - tic) * 1000.0)
-        if chunk.ndim != 3 or chunk.shape[0] != n or chunk.shape[2] != 14:
-            raise ValueError(f"policy.act must return (B={n}, H, 14) action chunks, got shape {chunk.shape}")
-        for h in range(chunk.shape[1]):
-            for i in range(n):
-                if done[i]:
-                    continue
-                obs[i] = envs[i].step(chunk[i, h])
-                t[i] += 1
-                flags[i].append(obs[i]["stages"])
-                capture(i)
-                last = np.asarray(flags[i])[:, -1]
-                reached_last = spec.stop_on_success and first_sustained(last, min_steps) >= 0
-                if t[i] >= T or reached_last:
-                    done[i] = True
-                    ended_at[i] = t[i]
-                    wall[i] = time.time() - start
-            if done.all():
-                break
-    from bikc.envs.metrics import episode_stages
-
+        action = np.asarray(policy.act(batch))
+        if not logs_itself:
+            call_ms.append((time.perf_counter() - tic) * 1000.0)
+            env_infer_s[~done] += call_ms[-1] / 1000.0
+        if action.shape != (n, 14):
+            raise ValueError(f"policy.act must return (B={n}, 14) actions, one per env, got shape {action.shape}")
+        for i in range(n):
+            if done[i]:
+                continue
+            try:
+                obs[i] = envs[i].step(action[i])
+            except PhysicsError as err:  # the policy drove the sim unstable: a failed episode, not a crash
+                log.warning("seed %d: physics became unstable at step %d (%s); episode counted as failed", seeds[i], t[i], err)
+                unstable[i] = True
+                done[i] = True
+                ended_at[i] = t[i]
+                wall[i] = time.time() - start
+                continue
+            t[i] += 1
+            flags[i].append(obs[i]["stages"])
+            capture(i)
+            last = np.asarray(flags[i])[:, -1]
+            reached_last = spec.stop_on_success and first_sustained(last, min_steps) >= 0
+            if t[i] >= T or reached_last:
+                done[i] = True
+                ended_at[i] = t[i]
+                wall[i] = time.time() - start
+    if logs_itself:
+        call_ms, env_infer_s = policy.inference_log()
     results = []
     for i, s in enumerate(seeds):
-        st = episode_stages(np.asarray(flags[i]), min_steps)
+        st = episode_stages(np.asarray(flags[i]).reshape(-1, len(obs[i]["stages"])), min_steps)
         steps_to_success = st.first_step[-1] + min_steps if st.success else None
+        sim_seconds = (steps_to_success if st.success else int(ended_at[i])) / FPS
         results.append(
             {
                 "seed": int(s),
@@ -132,23 +158,39 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                 "success": st.success,
                 "steps": int(ended_at[i]),
                 "steps_to_success": steps_to_success,
-                "sim_seconds": (steps_to_success if st.success else int(ended_at[i])) / FPS,
+                "sim_seconds": sim_seconds,
+                # what the episode would take on a robot that waits for the policy: control time plus
+                # the inference time spent on this env (the simulation pauses while the policy thinks)
+                "inference_seconds": float(env_infer_s[i]),
+                "duration_seconds": sim_seconds + float(env_infer_s[i]),
                 "wall_seconds": float(wall[i]),
+                "physics_error": bool(unstable[i]),
             }
         )
+        if hasattr(policy, "episode_info"):
+            results[-1]["policy"] = policy.episode_info(i)
         if i in frames and spec.video_dir:
             path = Path(spec.video_dir) / f"rollout_seed{s}.mp4"
             path.parent.mkdir(parents=True, exist_ok=True)
             _write_video(path, frames[i])
             results[-1]["video"] = str(path)
-    return results, latencies
+    return results, list(call_ms)
 
 
-def _worker(args: tuple[Any, RolloutSpec, list[int]]) -> tuple[list[dict], list[float]]:
-    policy, spec, seeds = args
+def _worker(args: tuple[bytes, RolloutSpec, list[int]]) -> tuple[list[dict], list[float]]:
+    import pickle
+
+    blob, spec, seeds = args
     import bikc.builtins  # noqa: F401  - spawned processes start empty
-    from bikc.registry import TASKS
+    from bikc.registry import TASKS, load_plugins
 
+    if spec.plugin_dirs or spec.plugins:  # a policy built from plugin components unpickles only after them
+        load_plugins(spec.plugin_dirs or [], spec.plugins or [])
+    policy = pickle.loads(blob)
+    if spec.threads:
+        import torch
+
+        torch.set_num_threads(spec.threads)
     video_seeds = set(spec.seeds[: spec.video_first])
     envs = [TASKS.build(spec.task, where="task") for _ in range(min(spec.batch_size, len(seeds)))]
     results, lat = [], []
@@ -163,8 +205,12 @@ def _worker(args: tuple[Any, RolloutSpec, list[int]]) -> tuple[list[dict], list[
     return results, lat
 
 
-def evaluate(policy: Policy, spec: RolloutSpec) -> dict[str, Any]:
-    """Roll ``policy`` out on every seed of ``spec``; return per-episode results and the summary."""
+def evaluate(policy: Policy, spec: RolloutSpec, advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
+    """Roll ``policy`` out on every seed of ``spec``; return per-episode results and the summary.
+    ``advance(k)`` is called as every k episodes finish (a progress bar)."""
+    import math
+    import pickle
+
     from bikc.envs.metrics import EpisodeStages, summarize
     from bikc.registry import TASKS
 
@@ -175,14 +221,24 @@ def evaluate(policy: Policy, spec: RolloutSpec) -> dict[str, Any]:
     entry, _ = TASKS.validate(spec.task, where="task")
     ensure_gl()  # fail once here; spawned workers inherit the chosen MUJOCO_GL
     workers = max(1, min(spec.workers, len(spec.seeds)))
-    parts = [spec.seeds[i::workers] for i in range(workers)]
+    # a few parts per worker, so progress moves; each part is whole batches
+    size = max(spec.batch_size, math.ceil(len(spec.seeds) / (4 * workers) / spec.batch_size) * spec.batch_size)
+    parts = [spec.seeds[i : i + size] for i in range(0, len(spec.seeds), size)]
+    blob = pickle.dumps(policy)
     start = time.time()
+    outs = []
     if workers == 1:
-        outs = [_worker((policy, spec, parts[0]))]
+        for p in parts:
+            outs.append(_worker((blob, spec, p)))
+            if advance:
+                advance(len(p))
     else:
         ctx = mp.get_context("spawn")
         with ctx.Pool(workers) as pool:
-            outs = pool.map(_worker, [(policy, spec, p) for p in parts])
+            for out in pool.imap_unordered(_worker, [(blob, spec, p) for p in parts]):
+                outs.append(out)
+                if advance:
+                    advance(len(out[0]))
     episodes = sorted((r for rs, _ in outs for r in rs), key=lambda r: spec.seeds.index(r["seed"]))
     latencies = [x for _, ls in outs for x in ls]
     stage_names = list(entry.cls.stages)
@@ -194,7 +250,10 @@ def evaluate(policy: Policy, spec: RolloutSpec) -> dict[str, Any]:
             "seeds": list(spec.seeds),
             "latency_ms": float(np.mean(latencies)) if latencies else None,
             "policy_calls": len(latencies),
-            "duration_s": float(np.mean([e["sim_seconds"] for e in ok])) if ok else None,
+            "sim_seconds": float(np.mean([e["sim_seconds"] for e in ok])) if ok else None,
+            # task duration of the successful episodes: control time plus inference time
+            "duration_s": float(np.mean([e["duration_seconds"] for e in ok])) if ok else None,
+            "latency_p50_ms": float(np.median(latencies)) if latencies else None,
             "wall_seconds": time.time() - start,
         }
     )
@@ -203,16 +262,15 @@ def evaluate(policy: Policy, spec: RolloutSpec) -> dict[str, Any]:
 
 class ExpertPolicy:
     """The scripted expert as a policy: plans in end-effector space for each episode's seed and plays
-    the joint trajectory back in chunks. A reference row for tables and a runner check."""
+    the joint trajectory back step by step. A reference row for tables and a runner check."""
 
-    def __init__(self, task: dict[str, Any], chunk: int = 8) -> None:
+    def __init__(self, task: dict[str, Any]) -> None:
         self.task = dict(task)
-        self.chunk = chunk
         self._plans: dict[int, np.ndarray] = {}
         self._env = None
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"task": self.task, "chunk": self.chunk, "_plans": {}, "_env": None}
+        return {"task": self.task, "_plans": {}, "_env": None}
 
     def reset(self, n: int) -> None:
         self._plans = {}
@@ -229,6 +287,5 @@ class ExpertPolicy:
             if seed not in self._plans:
                 self._plans[seed] = plan_episode(self._env, seed).actions
             acts = self._plans[seed]
-            idx = np.clip(np.arange(t, t + self.chunk), 0, len(acts) - 1)
-            out.append(acts[idx])
+            out.append(acts[min(int(t), len(acts) - 1)])
         return np.stack(out)

@@ -1,0 +1,98 @@
+"""What every deployed policy shares: observation history, batching of model inputs, inference timing."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+
+@dataclass(frozen=True)
+class ModelInputs:
+    """What one LightningModule reads from an observation (from its saved hyper-parameters)."""
+
+    obs_horizon: int
+    use_object_state: bool
+    cameras: tuple[str, ...]
+
+    @classmethod
+    def of(cls, module: torch.nn.Module) -> ModelInputs:
+        hp = module.hparams
+        model, spec = hp["model"], hp["obs_spec"]
+        return cls(int(model.get("obs_horizon", 2)), bool(model.get("use_object_state", False)), tuple(spec.get("cameras") or ()))
+
+
+class History:
+    """The last ``H`` observations of every env of a batch; the first observation of an episode fills
+    the whole window (as the training samples clamp history indices at t = 0)."""
+
+    def __init__(self, horizon: int, use_object_state: bool, cameras: tuple[str, ...]) -> None:
+        self.horizon, self.use_object_state, self.cameras = horizon, use_object_state, cameras
+        self.state: np.ndarray | None = None  # (B, H, S)
+        self.images: dict[str, np.ndarray] = {}  # camera -> (B, H, 3, h, w) uint8
+
+    def reset(self) -> None:
+        self.state, self.images = None, {}
+
+    def push(self, obs: dict[str, Any]) -> None:
+        parts = [obs["qpos"]] + ([obs["object_state"]] if self.use_object_state else [])
+        state = np.concatenate(parts, axis=1).astype(np.float32)  # (B, S)
+        imgs = {c: np.ascontiguousarray(obs["images"][c].transpose(0, 3, 1, 2)) for c in self.cameras}
+        if self.state is None:
+            self.state = np.repeat(state[:, None], self.horizon, axis=1)
+            self.images = {c: np.repeat(v[:, None], self.horizon, axis=1) for c, v in imgs.items()}
+            return
+        self.state = np.concatenate([self.state[:, 1:], state[:, None]], axis=1)
+        for c, v in imgs.items():
+            self.images[c] = np.concatenate([self.images[c][:, 1:], v[:, None]], axis=1)
+
+    def batch(self, rows: np.ndarray, inputs: ModelInputs, device: torch.device) -> dict[str, Any]:
+        """Model inputs for the envs ``rows``, cut to the module's own history length and fields."""
+        assert self.state is not None, "push an observation first"
+        h = inputs.obs_horizon
+        out: dict[str, Any] = {"state": torch.as_tensor(self.state[rows, -h:], device=device)}
+        if inputs.cameras:
+            out["images"] = {c: torch.as_tensor(self.images[c][rows, -h:], device=device) for c in inputs.cameras}
+        return out
+
+
+class PolicyBase:
+    """Timing shared by the policies: each network call's wall time and the inference seconds per env."""
+
+    device: torch.device
+
+    def _start_log(self, n: int) -> None:
+        self._calls_ms: list[float] = []
+        self._env_s = np.zeros(n)
+
+    def _timed(self, rows: np.ndarray, fn, *args, **kwargs):
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        tic = time.perf_counter()
+        out = fn(*args, **kwargs)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        ms = (time.perf_counter() - tic) * 1000.0
+        self._calls_ms.append(ms)
+        self._env_s[rows] += ms / 1000.0
+        return out
+
+    def inference_log(self) -> tuple[list[float], np.ndarray]:
+        return list(self._calls_ms), self._env_s.copy()
+
+
+def history_for(*modules: torch.nn.Module) -> History:
+    """One history long enough for every module; each module reads its own fields from it."""
+    ins = [ModelInputs.of(m) for m in modules]
+    cams = tuple(dict.fromkeys(c for i in ins for c in i.cameras))
+    return History(max(i.obs_horizon for i in ins), any(i.use_object_state for i in ins), cams)
+
+
+def check_state_layout(modules: list[torch.nn.Module]) -> None:
+    """Modules that disagree on object state cannot share one history's state vector."""
+    flags = {ModelInputs.of(m).use_object_state for m in modules}
+    if len(flags) > 1:
+        raise ValueError("the keypose predictor and the trajectory generator must agree on use_object_state")

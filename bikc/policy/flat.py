@@ -1,0 +1,79 @@
+"""Flat policies (no keyposes): DP and CP execute chunks; ACT ensembles overlapping chunks in time."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch
+
+from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
+
+
+class ChunkPolicy(PolicyBase):
+    """Generate a chunk of H_a actions, execute the first ``n_action_steps``, generate again."""
+
+    def __init__(self, generator: torch.nn.Module, n_action_steps: int = 8, seed: int = 0, device: str | torch.device = "cpu") -> None:
+        self.device = torch.device(device)
+        self.generator = generator.to(self.device).eval()
+        self.inputs = ModelInputs.of(generator)
+        check_state_layout([generator])
+        self.n_action_steps, self.seed = int(n_action_steps), int(seed)
+        if not 1 <= self.n_action_steps <= generator.horizon:
+            raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
+        self.history = history_for(generator)
+        self.reset(0)
+
+    def reset(self, n: int) -> None:
+        self.n = n
+        self.history.reset()
+        self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
+        self.rng = torch.Generator(device=self.device).manual_seed(self.seed)
+        self.seed += 1  # the next batch of episodes draws other noise
+        self._start_log(n)
+
+    def _chunks(self, rows: np.ndarray) -> np.ndarray:
+        batch = self.history.batch(rows, self.inputs, self.device)
+        return self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()  # (b, H_a, 14)
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
+        self.history.push(obs)
+        need = np.flatnonzero(active & np.array([not q for q in self.queues]))
+        if need.size:
+            for i, chunk in zip(need, self._chunks(need), strict=True):
+                self.queues[i].extend(chunk[: self.n_action_steps])
+        out = np.zeros((self.n, 14), dtype=np.float32)
+        for i in np.flatnonzero(active):
+            out[i] = self.queues[i].popleft()
+        return out
+
+
+class TemporalEnsemblePolicy(ChunkPolicy):
+    """ACT's temporal ensembling (Zhao et al. 2023, Sec. IV-C): query a chunk at every step and execute
+    the weighted mean of every chunk's prediction for the current step, with weights exp(-m * i) where
+    i = 0 is the oldest prediction (m = 0.01 in ACT)."""
+
+    def __init__(self, generator: torch.nn.Module, m: float = 0.01, seed: int = 0, device: str | torch.device = "cpu") -> None:
+        self.m = float(m)
+        super().__init__(generator, n_action_steps=1, seed=seed, device=device)
+
+    def reset(self, n: int) -> None:
+        super().reset(n)
+        self.past: list[deque[tuple[int, np.ndarray]]] = [deque(maxlen=self.generator.horizon) for _ in range(n)]
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
+        self.history.push(obs)
+        rows = np.flatnonzero(active)
+        out = np.zeros((self.n, 14), dtype=np.float32)
+        if not rows.size:
+            return out
+        t = np.asarray(obs["t"])
+        for i, chunk in zip(rows, self._chunks(rows), strict=True):
+            self.past[i].append((int(t[i]), chunk))
+            preds = [c[t[i] - t0] for t0, c in self.past[i] if 0 <= t[i] - t0 < len(c)]  # oldest first
+            w = np.exp(-self.m * np.arange(len(preds)))
+            out[i] = (w[:, None] * np.stack(preds)).sum(0) / w.sum()
+        return out

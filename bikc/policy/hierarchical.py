@@ -1,0 +1,121 @@
+"""The hierarchical controller of the paper's Algorithm 1 (Sec. IV-F), batched over environments.
+
+At the start of an episode the keypose predictor g_w gives (k_nxt, m_nxt) from the observation and the
+start pose k_0 (the observed joint state). The trajectory generator pi_theta produces chunks of H_a
+actions conditioned on k_nxt, of which ``n_action_steps`` are executed. After every step the observed
+joint state q is compared with k_nxt, per arm (7 joint values each, L2):
+
+* coordination mode (m_nxt = 1): reached when both arms are within eps;
+* otherwise: reached when either arm is within eps.
+
+On reaching it, k_cur <- k_nxt, the predictor gives the next (k_nxt, m_nxt) from the current
+observation and k_cur, and the rest of the queued chunk is dropped: it was generated towards the
+keypose just reached and, as the training chunks are padded past t_{j+1}, ends by holding it. A new chunk
+conditioned on the new keypose is generated at once. Every env keeps its own keyposes and queue.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch
+
+from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
+
+ARM = 7  # joint values per arm in the 14-dim joint state: 6 joints + the gripper
+
+
+def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float) -> np.ndarray:
+    """(B,) bool: Algorithm 1's Phi_1 (coordination, both arms within eps) or Phi_2 (either arm)."""
+    d_left = np.linalg.norm(qpos[:, :ARM] - keypose[:, :ARM], axis=1)
+    d_right = np.linalg.norm(qpos[:, ARM:] - keypose[:, ARM:], axis=1)
+    both, either = (d_left < eps) & (d_right < eps), (d_left < eps) | (d_right < eps)
+    return np.where(coordination, both, either)
+
+
+class HierarchicalPolicy(PolicyBase):
+    def __init__(
+        self,
+        predictor: torch.nn.Module,  # KeyposePredictor
+        generator: torch.nn.Module,  # TrajectoryGenerator (keypose-conditioned)
+        n_action_steps: int = 8,
+        eps: float = 0.06,  # paper Sec. V: 0.06 in simulation, 0.2 on the real robot
+        mode_threshold: float = 0.5,  # P(m = 1) above which a keypose is in coordination mode
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        if not getattr(generator, "use_keypose", False):
+            raise ValueError("the hierarchical policy needs a keypose-conditioned trajectory generator (trajectory.keypose: next)")
+        self.device = torch.device(device)
+        self.predictor = predictor.to(self.device).eval()
+        self.generator = generator.to(self.device).eval()
+        check_state_layout([predictor, generator])
+        self.in_pred, self.in_gen = ModelInputs.of(predictor), ModelInputs.of(generator)
+        self.n_action_steps, self.eps, self.mode_threshold, self.seed = int(n_action_steps), float(eps), float(mode_threshold), int(seed)
+        if not 1 <= self.n_action_steps <= generator.horizon:
+            raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
+        self.history = history_for(predictor, generator)
+        self.reset(0)
+
+    def reset(self, n: int) -> None:
+        self.n = n
+        self.history.reset()
+        self.k_cur = np.zeros((n, 14), dtype=np.float32)
+        self.k_nxt = np.zeros((n, 14), dtype=np.float32)
+        self.m_nxt = np.zeros(n, dtype=bool)
+        self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
+        self.started = np.zeros(n, dtype=bool)
+        self.events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+        self.rng = torch.Generator(device=self.device).manual_seed(self.seed)
+        self.seed += 1
+        self._start_log(n)
+
+    # -- the two networks ---------------------------------------------------------------------------
+    def _predict_keyposes(self, rows: np.ndarray, t: np.ndarray) -> None:
+        batch = self.history.batch(rows, self.in_pred, self.device)
+        batch["keypose_cur"] = torch.as_tensor(self.k_cur[rows], device=self.device)
+        k, p = self._timed(rows, self.predictor.predict, batch, generator=self.rng)
+        self.k_nxt[rows] = k.cpu().numpy()
+        self.m_nxt[rows] = p.cpu().numpy() > self.mode_threshold
+        for i, pi in zip(rows, p.cpu().numpy(), strict=True):
+            self.events[i].append({"t": int(t[i]), "keypose": self.k_nxt[i].tolist(), "p_coordination": float(pi)})
+
+    def _generate(self, rows: np.ndarray) -> None:
+        batch = self.history.batch(rows, self.in_gen, self.device)
+        batch["keypose_next"] = torch.as_tensor(self.k_nxt[rows], device=self.device)
+        chunks = self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()
+        for i, chunk in zip(rows, chunks, strict=True):
+            self.queues[i].clear()
+            self.queues[i].extend(chunk[: self.n_action_steps])
+
+    # -- one control step -------------------------------------------------------------------------
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
+        t = np.asarray(obs["t"])
+        qpos = np.asarray(obs["qpos"], dtype=np.float32)
+        self.history.push(obs)
+        new = active & ~self.started  # first step of an episode: k_0 is the start pose
+        self.k_cur[new] = qpos[new]
+        reached = active & self.started & keypose_reached(qpos, self.k_nxt, self.m_nxt, self.eps)
+        for i in np.flatnonzero(reached):
+            self.events[i][-1]["reached_at"] = int(t[i])
+        self.k_cur[reached] = self.k_nxt[reached]
+        switch = np.flatnonzero(new | reached)
+        if switch.size:
+            self._predict_keyposes(switch, t)
+        self.started |= active
+        empty = np.array([not q for q in self.queues])
+        gen = np.flatnonzero(active & (empty | new | reached))
+        if gen.size:
+            self._generate(gen)
+        out = np.zeros((self.n, 14), dtype=np.float32)
+        for i in np.flatnonzero(active):
+            out[i] = self.queues[i].popleft()
+        return out
+
+    def episode_info(self, i: int) -> dict[str, Any]:
+        ev = self.events[i]
+        return {"keyposes_predicted": len(ev), "keyposes_reached": sum("reached_at" in e for e in ev),
+                "coordination_keyposes": sum(e["p_coordination"] > self.mode_threshold for e in ev), "events": ev}

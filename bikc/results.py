@@ -1,0 +1,227 @@
+"""Evaluation over seed blocks, the results files of a run, the paper-style tables and TensorBoard.
+
+``results.json`` of a run holds, per evaluation seed block, the runner's summary, and their aggregate
+(mean and standard deviation over blocks). Success rates divide by the number of evaluated rollouts.
+Tables follow the paper's Tables I and IV: per-stage success (conditional, as the paper reports it),
+overall success, inference latency (ms per network call) and task duration (s, control time plus
+inference time, over the successful rollouts).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bikc.config import atomic_write_text
+
+
+def _mean_std(values: Sequence[float | None]) -> dict[str, float | None]:
+    vals = [v for v in values if v is not None]
+    if not vals:
+        return {"mean": None, "std": None}
+    return {"mean": float(np.mean(vals)), "std": float(np.std(vals)) if len(vals) > 1 else 0.0}
+
+
+def aggregate(blocks: Sequence[dict[str, Any]], stages: Sequence[str]) -> dict[str, Any]:
+    """Mean and std over seed blocks of each block's summary figures."""
+    out: dict[str, Any] = {"blocks": len(blocks), "rollouts": int(sum(b["n"] for b in blocks))}
+    out["stages"] = {s: _mean_std([b["conditional"][s] for b in blocks]) for s in stages}
+    out["cumulative"] = {s: _mean_std([b["cumulative"][s] for b in blocks]) for s in stages}
+    for key in ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds"):
+        out[key] = _mean_std([b.get(key) for b in blocks])
+    return out
+
+
+def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir: Path | None, manifest: dict | None = None,
+                    plugin_dirs: Sequence[str] = (), plugins: Sequence[str] = (), advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
+    """``ev['seeds']`` blocks of ``ev['episodes']`` rollouts on evaluation seeds (never demo seeds)."""
+    import os
+
+    from bikc.data.record import check_seeds_disjoint, eval_seeds
+    from bikc.envs.runner import RolloutSpec, evaluate
+    from bikc.registry import TASKS
+
+    entry, _ = TASKS.validate(task, where="task")
+    stages = list(entry.cls.stages)
+    workers = int(ev["workers"])
+    threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
+    blocks, episodes = [], []
+    for b in range(int(ev["seeds"])):
+        seeds = eval_seeds(int(ev["episodes"]), offset=b * int(ev["episodes"]))
+        if manifest is not None:
+            check_seeds_disjoint(seeds, manifest)
+        spec = RolloutSpec(task=task, seeds=seeds, workers=workers, batch_size=int(ev["batch_size"]),
+                           video_first=int(ev["videos"]) if b == 0 and video_dir else 0,
+                           video_dir=str(video_dir) if video_dir else None,
+                           video_resolution=tuple(ev["video_resolution"]), threads=threads,
+                           plugin_dirs=[str(d) for d in plugin_dirs], plugins=list(plugins))
+        out = evaluate(policy, spec, advance=advance)
+        blocks.append(out["summary"])
+        episodes += [{**e, "block": b} for e in out["episodes"]]
+    return {"task": task["name"], "stages": stages, "aggregate": aggregate(blocks, stages), "blocks": blocks, "episodes": episodes}
+
+
+# -- tables ------------------------------------------------------------------------------------------
+def _pct(ms: dict[str, float | None]) -> str:
+    if ms["mean"] is None:
+        return "–"
+    return f"{100 * ms['mean']:.1f}" + (f" ± {100 * ms['std']:.1f}" if ms.get("std") else "")
+
+
+def _num(ms: dict[str, float | None], fmt: str = "{:.1f}") -> str:
+    return "–" if ms["mean"] is None else fmt.format(ms["mean"])
+
+
+def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
+    """Rows: {'method', 'results' (a results.json), optional 'wall_minutes'} of one task."""
+    if not rows:
+        return "(no evaluated runs)\n"
+    stages = rows[0]["results"]["stages"]
+    head = ["method", *[f"{s} (%)" for s in stages], "overall (%)", "latency (ms)", "duration (s)", "rollouts", "wall (min)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        a = r["results"]["aggregate"]
+        cells = [r["method"], *[_pct(a["stages"][s]) for s in stages], _pct(a["overall"]), _num(a["latency_ms"]),
+                 _num(a["duration_s"], "{:.2f}"), str(a["rollouts"]),
+                 "–" if r.get("wall_minutes") is None else f"{r['wall_minutes']:.1f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+TABLE_NOTE = (
+    "Per-stage success is conditional on the previous stage (the paper's Table I); overall = last stage "
+    "reached / rollouts. Latency: mean wall time of one policy network call (the keypose predictor and "
+    "the trajectory generator count as separate calls). Duration: control time to success plus the "
+    "inference time spent in the episode, over successful rollouts. ± is the std over evaluation seed blocks.\n"
+)
+
+
+def bar_chart(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
+    """Grouped bars: per-stage and overall success for each method; written atomically as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stages = rows[0]["results"]["stages"]
+    groups = [*stages, "overall"]
+    width = 0.8 / max(1, len(rows))
+    fig, ax = plt.subplots(figsize=(2 + 1.6 * len(groups), 4))
+    x = np.arange(len(groups))
+    for i, r in enumerate(rows):
+        a = r["results"]["aggregate"]
+        vals = [a["stages"][s]["mean"] or 0.0 for s in stages] + [a["overall"]["mean"] or 0.0]
+        errs = [a["stages"][s]["std"] or 0.0 for s in stages] + [a["overall"]["std"] or 0.0]
+        bars = ax.bar(x + (i - (len(rows) - 1) / 2) * width, [100 * v for v in vals], width,
+                      yerr=[100 * e for e in errs], label=r["method"], capsize=2)
+        ax.bar_label(bars, labels=[f"{100 * v:.0f}" for v in vals], fontsize=7, padding=1)
+    ax.set_xticks(x, groups)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 109)
+    ax.set_title(title)
+    ax.legend(fontsize=8, ncols=min(5, len(rows)), loc="upper center", bbox_to_anchor=(0.5, -0.08))
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(buf.getvalue())
+    tmp.replace(path)
+    return path
+
+
+def write_results(run_dir: Path, results: dict[str, Any]) -> Path:
+    return atomic_write_text(run_dir / "results.json", json.dumps(results, indent=2) + "\n")
+
+
+def read_results(run_dir: Path) -> dict[str, Any] | None:
+    path = Path(run_dir) / "results.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
+# -- TensorBoard -------------------------------------------------------------------------------------
+def _gif(frames: Sequence[np.ndarray], fps: int) -> bytes:
+    from PIL import Image
+
+    imgs = [Image.fromarray(f) for f in frames]
+    buf = io.BytesIO()
+    imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=max(20, int(1000 / fps)), loop=0)
+    return buf.getvalue()
+
+
+def log_video(writer, tag: str, video: Path, step: int, every: int = 4, size: int = 160) -> None:
+    """An MP4 as an animated GIF in TensorBoard's Images tab (no moviepy needed)."""
+    import cv2
+    from tensorboard.compat.proto.summary_pb2 import Summary
+
+    cap = cv2.VideoCapture(str(video))
+    frames, k = [], 0
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        if k % every == 0:
+            h, w = frame.shape[:2]
+            scale = size / max(h, w)
+            frames.append(cv2.resize(frame, (int(w * scale), int(h * scale)))[..., ::-1].copy())
+        k += 1
+    cap.release()
+    if not frames:
+        return
+    h, w = frames[0].shape[:2]
+    img = Summary.Image(height=h, width=w, colorspace=3, encoded_image_string=_gif(frames, fps=max(1, 50 // every)))
+    writer._get_file_writer().add_summary(Summary(value=[Summary.Value(tag=tag, image=img)]), step)
+
+
+def log_evaluation(log_dir: Path, results: dict[str, Any], step: int, hparams: dict[str, Any] | None = None) -> None:
+    """Evaluation scalars under the same tags for every method, so runs overlay in TensorBoard:
+    ``eval/success/<stage>``, ``eval/success/overall``, ``eval/latency_ms``, ``eval/duration_s``."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    a = results["aggregate"]
+    writer = SummaryWriter(str(log_dir))
+    try:
+        for s in results["stages"]:
+            writer.add_scalar(f"eval/success/{s}", a["stages"][s]["mean"], step)
+            writer.add_scalar(f"eval/success_cumulative/{s}", a["cumulative"][s]["mean"], step)
+        writer.add_scalar("eval/success/overall", a["overall"]["mean"], step)
+        for key in ("latency_ms", "duration_s"):
+            if a[key]["mean"] is not None:
+                writer.add_scalar(f"eval/{key}", a[key]["mean"], step)
+        for e in results["episodes"]:
+            if e.get("video") and Path(e["video"]).is_file():
+                log_video(writer, f"eval/rollout/seed{e['seed']}", Path(e["video"]), step)
+        if hparams:
+            metrics = {"hparam/overall": a["overall"]["mean"]}
+            if a["latency_ms"]["mean"] is not None:
+                metrics["hparam/latency_ms"] = a["latency_ms"]["mean"]
+            writer.add_hparams(hparams, metrics, run_name=".")
+    finally:
+        writer.close()
+
+
+def flat_hparams(cfg: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A config flattened to the scalar values TensorBoard's hparams accepts."""
+    out: dict[str, Any] = {}
+    for k, v in cfg.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flat_hparams(v, key + "."))
+        elif isinstance(v, bool | int | float | str) and not (isinstance(v, float) and math.isnan(v)):
+            out[key] = v
+        elif v is None:
+            out[key] = "null"
+        else:
+            out[key] = json.dumps(v)
+    return out

@@ -1,0 +1,193 @@
+"""The deployed controllers: Algorithm 1's switching, batching, resets; chunk execution and ACT's
+temporal ensembling. The networks here are scripted stand-ins with the LightningModules' interface
+(``predict``, ``predict_chunk``, saved hyper-parameters), so each test controls exactly which keypose
+is predicted and which joint state is observed; the controllers themselves are the real ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from bikc.policy import ChunkPolicy, HierarchicalPolicy, TemporalEnsemblePolicy, keypose_reached
+
+HP = {"model": {"obs_horizon": 2, "use_object_state": False}, "obs_spec": {"cameras": []}}
+
+
+class ScriptedPredictor(torch.nn.Module):
+    """The j-th call for an env returns keypose ``targets[j]`` (the same for every env), with mode
+    ``modes[j]``; records which rows (by their k_cur) were asked."""
+
+    def __init__(self, targets: np.ndarray, modes: list[int]) -> None:
+        super().__init__()
+        self.hparams = HP
+        self.targets, self.modes = targets, modes
+        self.calls: list[int] = []  # batch sizes
+        self.k_cur_seen: list[np.ndarray] = []
+        self.count: dict[bytes, int] = {}
+
+    def predict(self, batch, generator=None):
+        k_cur = batch["keypose_cur"].numpy()
+        self.calls.append(len(k_cur))
+        self.k_cur_seen.append(k_cur.copy())
+        j = np.array([self._index(k) for k in k_cur])
+        return torch.as_tensor(self.targets[j]), torch.as_tensor(np.array(self.modes, dtype=np.float32)[j])
+
+    def _index(self, k_cur: np.ndarray) -> int:
+        # k_cur is the start pose (zeros here) or the previous target: its index + 1
+        for j, t in enumerate(self.targets):
+            if np.allclose(k_cur, t):
+                return min(j + 1, len(self.targets) - 1)
+        return 0
+
+
+class ScriptedGenerator(torch.nn.Module):
+    """Chunks of H actions whose value at step h is (h + 1) * 100 + the conditioning keypose's first value."""
+
+    horizon = 16
+
+    def __init__(self, use_keypose: bool = True) -> None:
+        super().__init__()
+        self.hparams = HP
+        self.use_keypose = use_keypose
+        self.calls: list[int] = []
+
+    def predict_chunk(self, batch, generator=None):
+        b = batch["state"].shape[0]
+        self.calls.append(b)
+        base = batch["keypose_next"][:, :1].numpy() if self.use_keypose else batch["state"][:, -1, :1].numpy()
+        steps = (np.arange(self.horizon)[None, :, None] + 1) * 100.0
+        return torch.as_tensor(np.broadcast_to(steps + base[:, :, None], (b, self.horizon, 14)).astype(np.float32))
+
+
+def obs(qpos: np.ndarray, t: int | np.ndarray, active=None):
+    n = len(qpos)
+    return {"qpos": np.asarray(qpos, dtype=np.float32), "qvel": np.zeros((n, 14)), "object_state": np.zeros((n, 7)),
+            "images": {}, "t": np.full(n, t) if np.isscalar(t) else t, "seed": np.arange(n),
+            "active": np.ones(n, bool) if active is None else np.asarray(active)}
+
+
+def test_reached_needs_both_arms_in_coordination_and_either_arm_otherwise():
+    k = np.zeros((4, 14))
+    q = np.zeros((4, 14))
+    q[0, 7:] = 1.0  # left arm at the keypose, right arm far
+    q[1, :7] = 1.0  # right arm at the keypose, left arm far
+    q[2] = 0.01  # both within eps: L2 over 7 values of 0.01 = 0.026
+    q[3] = 1.0  # neither
+    assert keypose_reached(q, k, np.zeros(4, bool), eps=0.06).tolist() == [True, True, True, False]
+    assert keypose_reached(q, k, np.ones(4, bool), eps=0.06).tolist() == [False, False, True, False]
+    q[2, 6] = 0.06  # the gripper value counts as one of the arm's 7 joint values
+    assert keypose_reached(q[2:3], k[:1], np.ones(1, bool), eps=0.06).tolist() == [False]
+
+
+def _targets(n: int = 4) -> np.ndarray:
+    t = np.zeros((n, 14), dtype=np.float32)
+    for j in range(n):
+        t[j] = j + 1.0  # keypose j: every joint value j + 1
+    return t
+
+
+def test_switching_in_coordination_waits_for_both_arms():
+    targets = _targets()
+    pred, gen = ScriptedPredictor(targets, modes=[1, 0, 0, 0]), ScriptedGenerator()
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
+    pol.reset(1)
+    o = obs(np.zeros((1, 14)), 0)
+    a = pol.act(o)
+    assert pred.calls == [1] and np.allclose(pred.k_cur_seen[0], 0.0)  # k_0 = the start pose
+    assert a[0, 0] == pytest.approx(100 + 1.0)  # the chunk is conditioned on the first keypose
+    q = np.zeros((1, 14))
+    q[0, :7] = 1.0  # only the left arm at keypose 1 (coordination mode): no switch
+    o = obs(q, 1)
+    pol.act(o)
+    assert pred.calls == [1]
+    q[0, 7:] = 1.0  # both arms there: switch, predict from k_cur = keypose 1
+    o = obs(q, 2)
+    a = pol.act(o)
+    assert pred.calls == [1, 1] and np.allclose(pred.k_cur_seen[1], targets[0])
+    assert a[0, 0] == pytest.approx(100 + 2.0)  # the old chunk was dropped; new one aims at keypose 2
+    info = pol.episode_info(0)
+    assert info["keyposes_predicted"] == 2 and info["keyposes_reached"] == 1 and info["events"][0]["reached_at"] == 2
+
+
+def test_switching_out_of_coordination_takes_either_arm():
+    targets = _targets()
+    pred, gen = ScriptedPredictor(targets, modes=[0, 0, 0, 0]), ScriptedGenerator()
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
+    pol.reset(1)
+    pol.act(obs(np.zeros((1, 14)), 0))
+    q = np.zeros((1, 14))
+    q[0, 7:] = 1.0  # the right arm alone reaches keypose 1
+    pol.act(obs(q, 1))
+    assert pred.calls == [1, 1]
+
+
+def test_batch_keeps_separate_state_and_only_switched_rows_are_predicted():
+    targets = _targets()
+    pred, gen = ScriptedPredictor(targets, modes=[0, 0, 0, 0]), ScriptedGenerator()
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
+    pol.reset(3)
+    pol.act(obs(np.zeros((3, 14)), 0))
+    assert pred.calls == [3] and gen.calls == [3]
+    q = np.zeros((3, 14))
+    q[1] = 1.0  # env 1 reaches keypose 1; envs 0 and 2 do not
+    a = pol.act(obs(q, 1))
+    assert pred.calls == [3, 1] and gen.calls == [3, 1]  # one row predicted and regenerated
+    assert np.allclose(pol.k_cur[1], targets[0]) and np.allclose(pol.k_cur[[0, 2]], 0.0)
+    assert a[1, 0] == pytest.approx(102.0) and a[0, 0] == pytest.approx(200 + 1.0) and a[2, 0] == pytest.approx(201.0)
+    # an inactive env (its episode ended) is never predicted for, even when "at" its keypose
+    q[2] = 1.0
+    pol.act(obs(q, 2, active=[True, True, False]))
+    assert pred.calls == [3, 1] and np.allclose(pol.k_cur[2], 0.0)
+
+
+def test_chunks_execute_n_action_steps_then_regenerate():
+    pred, gen = ScriptedPredictor(_targets(), modes=[0, 0, 0, 0]), ScriptedGenerator()
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=4, eps=0.06)
+    pol.reset(1)
+    far = np.full((1, 14), -5.0)
+    acts = [pol.act(obs(far if t else np.zeros((1, 14)), t))[0, 0] for t in range(9)]
+    assert gen.calls == [1, 1, 1]  # steps 0, 4 and 8
+    assert acts[:5] == pytest.approx([101, 201, 301, 401, 101])
+
+
+def test_reset_starts_new_episodes_from_their_start_pose():
+    targets = _targets()
+    pred, gen = ScriptedPredictor(targets, modes=[0, 0, 0, 0]), ScriptedGenerator()
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
+    pol.reset(2)
+    pol.act(obs(np.zeros((2, 14)), 0))
+    pol.act(obs(np.ones((2, 14)), 1))  # both reach keypose 1
+    assert np.allclose(pol.k_cur, targets[0])
+    pol.reset(2)
+    start = np.zeros((2, 14))
+    pol.act(obs(start, 0))
+    assert np.allclose(pol.k_cur, 0.0) and np.allclose(pred.k_cur_seen[-1], 0.0)
+    assert all(pol.episode_info(i)["keyposes_predicted"] == 1 for i in range(2))
+    calls, per_env = pol.inference_log()
+    assert len(calls) == 2 and per_env.shape == (2,) and (per_env > 0).all()  # one predict + one generate
+
+
+def test_flat_chunk_policy_and_its_errors():
+    gen = ScriptedGenerator(use_keypose=False)
+    pol = ChunkPolicy(gen, n_action_steps=8)
+    pol.reset(2)
+    acts = [pol.act(obs(np.zeros((2, 14)), t)) for t in range(9)]
+    assert gen.calls == [2, 2] and acts[7][0, 0] == pytest.approx(800.0) and acts[8][0, 0] == pytest.approx(100.0)
+    with pytest.raises(ValueError, match="n_action_steps"):
+        ChunkPolicy(gen, n_action_steps=17)
+    with pytest.raises(ValueError, match="keypose-conditioned"):
+        HierarchicalPolicy(ScriptedPredictor(_targets(), [0] * 4), gen)
+
+
+def test_temporal_ensemble_weights_older_predictions_more():
+    gen = ScriptedGenerator(use_keypose=False)
+    pol = TemporalEnsemblePolicy(gen, m=0.5)
+    pol.reset(1)
+    out = [pol.act(obs(np.full((1, 14), float(t)), t))[0, 0] for t in range(3)]
+    # step t: chunk issued at t0 predicts (t - t0 + 1) * 100 + (state at t0 = t0)
+    assert out[0] == pytest.approx(100.0)
+    w = np.exp(-0.5 * np.arange(3))
+    preds = np.array([300.0 + 0, 200.0 + 1, 100.0 + 2])  # oldest first
+    assert out[2] == pytest.approx((w * preds).sum() / w.sum())
+    assert gen.calls == [1, 1, 1]

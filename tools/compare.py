@@ -1,0 +1,90 @@
+#!/usr/bin/env python
+"""Side-by-side table of evaluated runs, as the paper's Tables I and IV, in Markdown, plus a bar chart.
+
+Examples:
+  python tools/compare.py runs/transfer_cube/*
+  python tools/compare.py runs/insertion/* --out results/insertion
+  python tools/compare.py runs/transfer_cube/bikc_plus/20261214-160000 runs/transfer_cube/cp/20261214-161000
+
+Each path is a run folder (with results.json) or a method folder (its latest evaluated run is used);
+evaluations made with tools/eval.py (``<run>/evals/<time>``) are added with --evals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import run_main  # noqa: E402
+
+ORDER = ["act", "dp", "cp", "bikc", "bikc_plus"]  # the paper's row order; others follow by name
+
+
+def find_runs(paths: list[Path], with_evals: bool) -> list[dict]:
+    from bikc.errors import BikcError
+    from bikc.pipeline import read_stamps
+    from bikc.results import read_results
+
+    rows = []
+    for path in paths:
+        if not path.is_dir():
+            raise BikcError(f"{path} is not a folder (give run folders or method folders, e.g. runs/transfer_cube/*)")
+        if (path / "results.json").is_file() or (path / "config.yaml").is_file():
+            candidates = [path]
+        else:
+            candidates = sorted((p for p in path.iterdir() if p.is_dir() and (p / "results.json").is_file()), reverse=True)[:1]
+        for run in candidates:
+            res = read_results(run)
+            if res is not None:
+                stamps = read_stamps(run)
+                wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0 if stamps else None
+                rows.append({"method": res.get("method", run.parent.name), "results": res, "wall_minutes": wall, "run": run})
+            if with_evals and (run / "evals").is_dir():
+                for ev in sorted((run / "evals").iterdir()):
+                    res = read_results(ev)
+                    if res is not None:
+                        rows.append({"method": res.get("method", run.parent.name), "results": res,
+                                     "wall_minutes": None, "run": ev})
+    if not rows:
+        raise BikcError(f"no evaluated runs (results.json) under {', '.join(map(str, paths))}")
+    return sorted(rows, key=lambda r: (ORDER.index(r["method"]) if r["method"] in ORDER else len(ORDER), r["method"]))
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(prog="compare.py", description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("paths", nargs="+", type=Path, help="run folders or method folders")
+    p.add_argument("--out", type=Path, help="output stem (default <common parent>/comparison): writes .md and .png")
+    p.add_argument("--evals", action="store_true", help="also list evaluations made with tools/eval.py")
+    args = p.parse_args()
+    import os
+
+    from bikc.config import atomic_write_text
+    from bikc.results import TABLE_NOTE, bar_chart, markdown_table
+
+    rows = find_runs(args.paths, args.evals)
+    by_task: dict[str, list[dict]] = {}
+    for r in rows:
+        by_task.setdefault(r["results"]["task"], []).append(r)
+    parent = Path(os.path.commonpath([str(p.resolve()) for p in args.paths]))
+    if (parent / "results.json").is_file() or (parent / "config.yaml").is_file():
+        parent = parent.parent
+    stem = args.out or (parent / "comparison")
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    text = ""
+    for task, task_rows in by_task.items():
+        text += f"## {task}\n\n" + markdown_table(task_rows) + "\n"
+        png = bar_chart(task_rows, stem.with_name(f"{stem.name}_{task}.png"), title=f"{task}: success per stage")
+        text += f"![{task}]({png.name})\n\n"
+        text += "Runs: " + ", ".join(f"`{r['run']}`" for r in task_rows) + "\n\n"
+    text += TABLE_NOTE
+    md = atomic_write_text(stem.with_suffix(".md"), text)
+    print(text, end="")
+    print(f"\nwrote {md} and {', '.join(str(stem.with_name(f'{stem.name}_{t}.png')) for t in by_task)}")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
