@@ -183,6 +183,8 @@ def _fit(ctx: RunContext, level: str) -> None:
                            accelerator=train["accelerator"], grad_clip=train["grad_clip"],
                            val_every_steps=train["val_every_steps"], ema=train["ema"])
     trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.is_file() else None)
+    if trainer.is_global_zero:
+        trainer.save_checkpoint(last)  # the final weights (and EMA), whatever step the last validation ran at
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     atomic_write_text(out / "fit.json", json.dumps({"steps": trainer.global_step, "metrics": metrics,
                                                      "best": trainer.checkpoint_callback.best_model_path}, indent=2) + "\n")

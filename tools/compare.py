@@ -22,19 +22,24 @@ from _common import run_main  # noqa: E402
 ORDER = ["act", "dp", "cp", "bikc", "bikc_plus"]  # the paper's row order; others follow by name
 
 
-def find_runs(paths: list[Path], with_evals: bool) -> list[dict]:
+def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) -> list[dict]:
     from bikc.errors import BikcError
     from bikc.pipeline import read_stamps
     from bikc.results import read_results
 
     rows = []
     for path in paths:
+        if path.is_file():
+            continue  # a shell glob like runs/transfer_cube/* also matches earlier comparison files
         if not path.is_dir():
-            raise BikcError(f"{path} is not a folder (give run folders or method folders, e.g. runs/transfer_cube/*)")
+            raise BikcError(f"{path} does not exist (give run folders or method folders, e.g. runs/transfer_cube/*)")
         if (path / "results.json").is_file() or (path / "config.yaml").is_file():
             candidates = [path]
-        else:
-            candidates = sorted((p for p in path.iterdir() if p.is_dir() and (p / "results.json").is_file()), reverse=True)[:1]
+        elif run_name is not None:
+            candidates = [path / run_name] if (path / run_name / "results.json").is_file() else []
+        else:  # the most recently evaluated run of this method
+            done = [p for p in path.iterdir() if p.is_dir() and (p / "results.json").is_file()]
+            candidates = sorted(done, key=lambda p: (p / "results.json").stat().st_mtime, reverse=True)[:1]
         for run in candidates:
             res = read_results(run)
             if res is not None:
@@ -58,17 +63,18 @@ def main() -> int:
     p.add_argument("paths", nargs="+", type=Path, help="run folders or method folders")
     p.add_argument("--out", type=Path, help="output stem (default <common parent>/comparison): writes .md and .png")
     p.add_argument("--evals", action="store_true", help="also list evaluations made with tools/eval.py")
+    p.add_argument("--run-name", help="in method folders, use the run with this name (default: the latest evaluated)")
     args = p.parse_args()
     import os
 
     from bikc.config import atomic_write_text
     from bikc.results import TABLE_NOTE, bar_chart, markdown_table
 
-    rows = find_runs(args.paths, args.evals)
+    rows = find_runs(args.paths, args.evals, args.run_name)
     by_task: dict[str, list[dict]] = {}
     for r in rows:
         by_task.setdefault(r["results"]["task"], []).append(r)
-    parent = Path(os.path.commonpath([str(p.resolve()) for p in args.paths]))
+    parent = Path(os.path.commonpath([str(p.resolve()) for p in args.paths if p.is_dir()]))
     if (parent / "results.json").is_file() or (parent / "config.yaml").is_file():
         parent = parent.parent
     stem = args.out or (parent / "comparison")

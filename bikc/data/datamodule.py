@@ -196,6 +196,51 @@ class EpisodeStream(IterableDataset):
                 return
 
 
+class StateBatchStream(EpisodeStream):
+    """The low-dim fast path (no cameras): every sample of this consumer's episodes is expanded once into
+    stacked arrays, kept in memory (a 50-episode state dataset is ~25 MB), and served as whole shuffled
+    batches, so per-sample dict collation does not bound training speed. Same episodes per consumer and
+    the same number of batches an epoch as :class:`EpisodeStream`."""
+
+    def __init__(self, *args: Any, batch_size: int, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.batch_size = batch_size
+        self._cache: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self._passes = 0  # a new shuffle on every pass, whether or not anyone calls set_epoch
+
+    def _arrays(self, cid: int, mine: set[str]) -> dict[str, np.ndarray]:
+        key = (cid, len(mine))
+        if key not in self._cache:
+            expand = EpisodeSamples(self.spec, self.labels, {k: i for i, k in enumerate(episode_keys(self.spec.folder))})
+            samples = [smp for ep in self._episodes(mine) for smp in expand(ep)]
+            self._cache[key] = {k: np.stack([np.asarray(smp[k]) for smp in samples]) for k in samples[0]} if samples else {}
+        return self._cache[key]
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        cid, n = _consumer(split_ranks=self.train)
+        mine = set(self.keys[cid::n])
+        if self.train and not mine:
+            raise DataError(
+                f"{n} data consumers (DDP ranks x loader workers) but only {len(self.keys)} training episodes: "
+                f"each consumer needs at least one; use fewer workers or devices, or more episodes"
+            )
+        arrays = self._arrays(cid, mine)
+        if not arrays:
+            return
+        total = len(next(iter(arrays.values())))
+        if not self.train:
+            for i in range(0, total, self.batch_size):
+                yield {k: torch.as_tensor(v[i : i + self.batch_size]) for k, v in arrays.items()}
+            return
+        batches = (self.samples_per_epoch // n) // self.batch_size
+        self._passes += 1
+        rng = np.random.default_rng([self.spec.seed, self.epoch, cid, self._passes])
+        order = np.concatenate([rng.permutation(total) for _ in range(math.ceil(batches * self.batch_size / total))])
+        for b in range(batches):
+            idx = np.sort(order[b * self.batch_size : (b + 1) * self.batch_size])
+            yield {k: torch.as_tensor(v[idx]) for k, v in arrays.items()}
+
+
 class Normalizer(torch.nn.Module):
     """Min-max normalization of named fields to [-1, 1], with statistics as buffers (saved in the model)."""
 
@@ -284,6 +329,13 @@ class BikcDataModule(L.LightningDataModule):
         return stats, lengths, meta
 
     def _loader(self, keys: list[str], train: bool, samples: int) -> DataLoader:
+        if not self.spec.cameras:  # low-dim: whole batches from memory
+            if not hasattr(self, "_streams"):
+                self._streams: dict[bool, StateBatchStream] = {}
+            if train not in self._streams:  # kept across epochs, so the arrays are built once
+                self._streams[train] = StateBatchStream(self.spec, keys, self.labels, train, samples, batch_size=self.spec.batch_size)
+            ds = self._streams[train]
+            return DataLoader(ds, batch_size=None, num_workers=self.spec.num_workers, persistent_workers=self.spec.num_workers > 0)
         ds = EpisodeStream(self.spec, keys, self.labels, train, samples)
         return DataLoader(ds, batch_size=self.spec.batch_size, num_workers=self.spec.num_workers,
                           persistent_workers=False, drop_last=train)

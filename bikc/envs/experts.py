@@ -128,6 +128,24 @@ def _wp(t, xyz, quat, g):
     return Waypoint(int(t), np.asarray(xyz, dtype=float), np.asarray(quat, dtype=float), float(g))
 
 
+# Shoulder positions (x, y) of the two arms in the ALOHA scenes; each arm faces the table centre.
+SHOULDER_XY = {"left": (-0.469, 0.5), "right": (0.469, 0.5)}
+
+
+def facing(quat: np.ndarray, target: np.ndarray, arm: str) -> np.ndarray:
+    """``quat`` turned about the world z axis by the arm's yaw towards ``target``.
+
+    A grasp orientation fixed in the world (as in ACT's scripted policy) makes the arm's waist yaw show up
+    as forearm-roll and wrist-rotate motions of up to ~1.5 rad that depend on the object's position in a
+    way that is hard to learn from 50 demonstrations; turning the gripper with the waist keeps those two
+    joints within ~0.2 rad (measured over 20 seeds) and leaves the grasps as reliable.
+    """
+    bx, by = SHOULDER_XY[arm]
+    forward = -1.0 if arm == "right" else 1.0
+    psi = np.degrees(np.arctan2(target[1] - by, forward * (target[0] - bx))) * forward
+    return quat_mul(quat_from_axis_angle([0, 0, 1], psi), quat)
+
+
 def _pick(obj_xyz: np.ndarray, grasp: np.ndarray, quat: np.ndarray, jitter) -> list[Waypoint]:
     """Approach from 9 cm above (jittered), descend slowly, settle, close, hold: t = 90 .. 175."""
     return [
@@ -150,7 +168,7 @@ def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray
     grasp = cube + np.array([0.0, 0.0, P["cube_dz"]])
     right = [
         _wp(0, r0, rq0, OPEN),
-        *_pick(cube, grasp, r_pick, jitter),
+        *_pick(cube, grasp, facing(r_pick, cube, "right"), jitter),
         _wp(230, meet, r_pick, CLOSED),
         _wp(300, meet, r_pick, CLOSED),
         _wp(315, meet, r_pick, OPEN),
@@ -184,7 +202,7 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
     sock_grasp = socket + np.array([0.0, 0.0, -0.002])
     right = [
         _wp(0, r0, rq0, OPEN),
-        *_pick(peg, peg_grasp, r_pick, jitter),
+        *_pick(peg, peg_grasp, facing(r_pick, peg, "right"), jitter),
         _wp(230, meet + [0.12, 0, P["ins_dz"]], r_pick, CLOSED),
         _wp(250, meet + [0.12, 0, P["ins_dz"]], r_pick, CLOSED),
         _wp(330, meet + [P["ins_dx"], 0, P["ins_dz"]], r_pick, CLOSED),
@@ -192,7 +210,7 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
     ]
     left = [
         _wp(0, l0, lq0, OPEN),
-        *_pick(socket, sock_grasp, l_pick, jitter),
+        *_pick(socket, sock_grasp, facing(l_pick, socket, "left"), jitter),
         _wp(230, meet + [-0.12, 0, 0.0], l_pick, CLOSED),
         _wp(250, meet + [-0.12, 0, 0.0], l_pick, CLOSED),
         _wp(330, meet + [-0.06, 0, 0.0], l_pick, CLOSED),

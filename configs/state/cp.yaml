@@ -43,7 +43,7 @@ train:
   grad_clip: 1.0
   val_every_steps: 1000
   val_episodes: 5
-  num_workers: 1
+  num_workers: 0        # low-dim batches come from memory (no loader processes needed)
   ema: true
 
 evaluate:
