@@ -2,7 +2,9 @@
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-CONFIG ?= configs/bikc_plus.yaml
+# CPU-sized BiKC+ (low-dim observations); the paper's image settings are a GPU job:
+# make fit CONFIG=configs/bikc_plus.yaml
+CONFIG ?= configs/state/bikc_plus.yaml
 ARGS ?=
 # The local CPU build of torch (no multi-GB CUDA download); skipped quietly where it does not exist.
 TORCH_CPU ?= torch==2.13.0

@@ -50,6 +50,21 @@ def test_broken_plugin_file_names_the_file(tmp_path, clean_registries):
     assert "ModuleNotFoundError" in str(err.value)
 
 
+def test_plugin_without_a_dataclass_config_names_the_file(tmp_path, clean_registries):
+    bad = write(tmp_path / "nodc.py", """
+        from bikc.registry import HEADS
+
+        @HEADS.register("nodc_head", config=dict)
+        class NoDataclass:
+            pass
+    """)
+    with pytest.raises(PluginError) as err:
+        load_plugins([tmp_path], entry_points=False)
+    msg = str(err.value)
+    assert "nodc.py" in msg and "has no dataclass config" in msg and "nodc_head" in msg
+    assert str(bad.resolve()) in msg
+
+
 def test_plugin_registering_a_taken_name_names_both(tmp_path, clean_registries):
     write(tmp_path / "clash.py", PLUGIN.format(name="consistency"))
     with pytest.raises(PluginError) as err:
