@@ -138,7 +138,8 @@ class EvaluateSection:
     """Closed-loop evaluation (the ``evaluate`` stage and tools/eval.py)."""
 
     episodes: int = 50  # rollouts per evaluation seed block
-    seeds: int = 3  # evaluation seed blocks S (paper: 3); block s uses seeds EVAL_SEED_BASE + s * episodes + i
+    seeds: int = 3  # evaluation seed blocks S (paper: 3)
+    seed_offset: int = 0  # block s rolls out seeds EVAL_SEED_BASE + seed_offset + s * episodes + i
     workers: int = 2  # rollout processes
     batch_size: int = 1  # envs stepped together per process (1: latency as one robot sees it)
     checkpoint: Literal["last", "best"] = "last"
@@ -152,6 +153,8 @@ class EvaluateSection:
     video_resolution: list[int] = field(default_factory=lambda: [240, 320])
 
     def __post_init__(self) -> None:
+        if self.seed_offset < 0:
+            raise ValueError(f"evaluate.seed_offset must be >= 0, got {self.seed_offset}")
         if self.episodes < 1 or self.seeds < 1 or self.workers < 1 or self.batch_size < 1:
             raise ValueError("evaluate.episodes, evaluate.seeds, evaluate.workers and evaluate.batch_size must be >= 1")
         if self.eps <= 0:

@@ -53,7 +53,7 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir:
     threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
     blocks, episodes = [], []
     for b in range(int(ev["seeds"])):
-        seeds = eval_seeds(int(ev["episodes"]), offset=b * int(ev["episodes"]))
+        seeds = eval_seeds(int(ev["episodes"]), offset=int(ev.get("seed_offset", 0)) + b * int(ev["episodes"]))
         if manifest is not None:
             check_seeds_disjoint(seeds, manifest)
         spec = RolloutSpec(task=task, seeds=seeds, workers=workers, batch_size=int(ev["batch_size"]),

@@ -5,6 +5,7 @@ Examples:
   python tools/eval.py --run runs/transfer_cube/bikc_plus/20261214-160000
   python tools/eval.py --run runs/transfer_cube/cp/20261214-160000 evaluate.episodes=20 evaluate.seeds=1
   python tools/eval.py --run runs/transfer_cube/act/20261214-160000 evaluate.execution=chunk
+  python tools/eval.py --run runs/transfer_cube/cp/20261214-160000 evaluate.seed_offset=5000 evaluate.seeds=3
   python tools/eval.py --run runs/transfer_cube/bikc_plus/20261214-160000 --sampling steps=2
   python tools/eval.py --trajectory path/to/trajectory.ckpt --keypose path/to/keypose.ckpt --config configs/state/bikc_plus.yaml
 
