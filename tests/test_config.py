@@ -3,6 +3,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 from omegaconf import OmegaConf
 
 from bikc.config import load_config, save_config, validate_fragment
@@ -12,13 +13,41 @@ REPO = Path(__file__).resolve().parents[1]
 MAIN = REPO / "configs" / "bikc_plus.yaml"
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*.yaml")), ids=lambda p: p.name)
+RUN_CONFIGS = sorted([*(REPO / "configs").glob("*.yaml"), *(REPO / "configs" / "state").glob("*.yaml")])
+
+
+@pytest.mark.parametrize("path", RUN_CONFIGS, ids=lambda p: str(p.relative_to(REPO / "configs")))
 def test_every_shipped_config_validates(path):
+    from bikc.registry import load_plugins
+
+    load_plugins([REPO / "plugins"], entry_points=False)  # bikc_flow uses the flow-matching plugin
     cfg = load_config(path)
     assert cfg.method == path.stem
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*/*.yaml")), ids=lambda p: f"{p.parent.name}/{p.name}")
+@pytest.mark.parametrize("path", sorted((REPO / "configs" / "state").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_state_config_builds_its_models(path):
+    """The CPU configs build both levels (the image configs' 63 M UNets are built in the model tests)."""
+    from bikc.models.keypose_predictor import KeyposePredictor
+    from bikc.models.trajectory_generator import TrajectoryGenerator
+    from bikc.registry import load_plugins, to_container
+
+    load_plugins([REPO / "plugins"], entry_points=False)
+    cfg = load_config(path)
+    dim = 14 + 7  # qpos + the cube's pose
+    stats = {k: ([-1.0] * d, [1.0] * d) for k, d in (("state", dim), ("action", 14), ("keypose", 14))}
+    spec = {"state_dim": dim, "obs_horizon": cfg.trajectory.obs_horizon, "cameras": [], "image_shape": (0, 0)}
+    gen = TrajectoryGenerator(to_container(cfg.trajectory), spec, stats, {"max_steps": 10})
+    batch = {"state": torch.zeros(2, cfg.trajectory.obs_horizon, dim), "keypose_next": torch.zeros(2, 14)}
+    assert gen.predict_chunk(batch).shape == (2, cfg.trajectory.horizon, 14)
+    if cfg.keypose_predictor is not None:
+        kp = KeyposePredictor(to_container(cfg.keypose_predictor), spec, stats, {"max_steps": 10})
+        k, p = kp.predict({"state": torch.zeros(2, 2, dim), "keypose_cur": torch.zeros(2, 14)})
+        assert k.shape == (2, 14) and p.shape == (2,)
+
+
+@pytest.mark.parametrize("path", sorted(p for p in (REPO / "configs").glob("*/*.yaml") if p.parent.name != "state"),
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_every_fragment_validates(path):
     node = validate_fragment(path)
     if path.parent.name == "keyposes":  # a whole section, not a component node

@@ -42,6 +42,9 @@ class ConsistencyConfig:
     huber_c: float = 0.0064
     # Extra noise levels for multistep sampling with re-noising (empty: one-step sampling, the default).
     sample_sigmas: list[float] = field(default_factory=list)
+    # Scale of the initial noise at sampling: 1 draws from the model (the paper); 0 evaluates the model at
+    # the centre of its noise distribution, a deterministic sample (what ACT does with its cVAE's z = 0).
+    sample_temperature: float = 1.0
     clip_sample: bool = True  # samples live in the normalized [-1, 1] range
 
     def __post_init__(self) -> None:
@@ -49,6 +52,8 @@ class ConsistencyConfig:
             raise ValueError(f"need 0 < sigma_min < sigma_max, got {self.sigma_min} and {self.sigma_max}")
         if not 2 <= self.s0 <= self.s1:
             raise ValueError(f"need 2 <= s0 <= s1, got s0={self.s0}, s1={self.s1}")
+        if not 0.0 <= self.sample_temperature <= 1.0:
+            raise ValueError(f"sample_temperature must lie in [0, 1], got {self.sample_temperature}")
         for s in self.sample_sigmas:
             if not self.sigma_min < s < self.sigma_max:
                 raise ValueError(f"sample_sigmas must lie in (sigma_min, sigma_max), got {s}")
@@ -133,7 +138,7 @@ class ConsistencyHead(Head):
     def sample(self, cond, generator=None):
         b = cond.shape[0]
         full = lambda v: torch.full((b,), float(v), device=cond.device, dtype=cond.dtype)  # noqa: E731
-        x = self._noise(b, cond, generator) * self.cfg.sigma_max
+        x = self._noise(b, cond, generator) * (self.cfg.sigma_max * self.cfg.sample_temperature)
         x0 = self.denoise(x, full(self.cfg.sigma_max), cond)
         x0 = self._clip(x0)
         # Multistep sampling (Song et al. 2023, Alg. 1): re-noise to sigma, denoise again.
