@@ -119,7 +119,7 @@ def bar_chart(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
         vals = [a["stages"][s]["mean"] or 0.0 for s in stages] + [a["overall"]["mean"] or 0.0]
         errs = [a["stages"][s]["std"] or 0.0 for s in stages] + [a["overall"]["std"] or 0.0]
         bars = ax.bar(x + (i - (len(rows) - 1) / 2) * width, [100 * v for v in vals], width,
-                      yerr=[100 * e for e in errs], label=r["method"], capsize=2)
+                      yerr=[100 * e for e in errs], label=r["method"], capsize=2, color=plt.cm.tab20(i % 20))
         ax.bar_label(bars, labels=[f"{100 * v:.0f}" for v in vals], fontsize=7, padding=1)
     ax.set_xticks(x, groups)
     ax.set_ylabel("success (%)")

@@ -36,7 +36,7 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
         if (path / "results.json").is_file() or (path / "config.yaml").is_file():
             candidates = [path]
         elif run_name is not None:
-            candidates = [path / run_name] if (path / run_name / "results.json").is_file() else []
+            candidates = [path / run_name] if (path / run_name).is_dir() else []
         else:  # the most recently evaluated run of this method
             done = [p for p in path.iterdir() if p.is_dir() and (p / "results.json").is_file()]
             candidates = sorted(done, key=lambda p: (p / "results.json").stat().st_mtime, reverse=True)[:1]
