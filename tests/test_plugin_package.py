@@ -4,6 +4,7 @@ selected by name in a config, and built into a model without any file copied int
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -17,9 +18,11 @@ REPO = Path(__file__).resolve().parents[1]
 def test_installed_package_registers_an_encoder_selected_by_name(tmp_path):
     pytest.importorskip("setuptools")  # the package's build backend, used offline (--no-build-isolation)
     target = tmp_path / "site"
+    source = tmp_path / "plugin_package"  # setuptools writes build/ beside the sources: keep it out of the repo
+    shutil.copytree(REPO / "examples" / "plugin_package", source)
     out = subprocess.run(
         [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--no-index",
-         "--target", str(target), str(REPO / "examples" / "plugin_package")],
+         "--target", str(target), str(source)],
         capture_output=True, text=True, timeout=300,
     )
     assert out.returncode == 0, out.stderr[-2000:]
