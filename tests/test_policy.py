@@ -67,6 +67,14 @@ def obs(qpos: np.ndarray, t: int | np.ndarray, active=None):
             "active": np.ones(n, bool) if active is None else np.asarray(active)}
 
 
+def hierarchical(modes: list[int], n: int, n_action_steps: int = 8):
+    """A controller over the scripted networks, reset for ``n`` envs."""
+    pred, gen = ScriptedPredictor(_targets(), modes=modes), ScriptedGenerator()
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=n_action_steps, eps=0.06)
+    pol.reset(n)
+    return pol, pred, gen
+
+
 def test_reached_needs_both_arms_in_coordination_and_either_arm_otherwise():
     k = np.zeros((4, 14))
     q = np.zeros((4, 14))
@@ -89,9 +97,7 @@ def _targets(n: int = 4) -> np.ndarray:
 
 def test_switching_in_coordination_waits_for_both_arms():
     targets = _targets()
-    pred, gen = ScriptedPredictor(targets, modes=[1, 0, 0, 0]), ScriptedGenerator()
-    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
-    pol.reset(1)
+    pol, pred, gen = hierarchical([1, 0, 0, 0], n=1)
     o = obs(np.zeros((1, 14)), 0)
     a = pol.act(o)
     assert pred.calls == [1] and np.allclose(pred.k_cur_seen[0], 0.0)  # k_0 = the start pose
@@ -111,10 +117,7 @@ def test_switching_in_coordination_waits_for_both_arms():
 
 
 def test_switching_out_of_coordination_takes_either_arm():
-    targets = _targets()
-    pred, gen = ScriptedPredictor(targets, modes=[0, 0, 0, 0]), ScriptedGenerator()
-    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
-    pol.reset(1)
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=1)
     pol.act(obs(np.zeros((1, 14)), 0))
     q = np.zeros((1, 14))
     q[0, 7:] = 1.0  # the right arm alone reaches keypose 1
@@ -124,9 +127,7 @@ def test_switching_out_of_coordination_takes_either_arm():
 
 def test_batch_keeps_separate_state_and_only_switched_rows_are_predicted():
     targets = _targets()
-    pred, gen = ScriptedPredictor(targets, modes=[0, 0, 0, 0]), ScriptedGenerator()
-    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
-    pol.reset(3)
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=3)
     pol.act(obs(np.zeros((3, 14)), 0))
     assert pred.calls == [3] and gen.calls == [3]
     q = np.zeros((3, 14))
@@ -142,9 +143,7 @@ def test_batch_keeps_separate_state_and_only_switched_rows_are_predicted():
 
 
 def test_chunks_execute_n_action_steps_then_regenerate():
-    pred, gen = ScriptedPredictor(_targets(), modes=[0, 0, 0, 0]), ScriptedGenerator()
-    pol = HierarchicalPolicy(pred, gen, n_action_steps=4, eps=0.06)
-    pol.reset(1)
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=1, n_action_steps=4)
     far = np.full((1, 14), -5.0)
     acts = [pol.act(obs(far if t else np.zeros((1, 14)), t))[0, 0] for t in range(9)]
     assert gen.calls == [1, 1, 1]  # steps 0, 4 and 8
@@ -153,9 +152,7 @@ def test_chunks_execute_n_action_steps_then_regenerate():
 
 def test_reset_starts_new_episodes_from_their_start_pose():
     targets = _targets()
-    pred, gen = ScriptedPredictor(targets, modes=[0, 0, 0, 0]), ScriptedGenerator()
-    pol = HierarchicalPolicy(pred, gen, n_action_steps=8, eps=0.06)
-    pol.reset(2)
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=2)
     pol.act(obs(np.zeros((2, 14)), 0))
     pol.act(obs(np.ones((2, 14)), 1))  # both reach keypose 1
     assert np.allclose(pol.k_cur, targets[0])

@@ -80,6 +80,13 @@ class PolicyBase:
         self._env_s[rows] += ms / 1000.0
         return out
 
+    def _pop(self, active: np.ndarray) -> np.ndarray:
+        """(n, 14): the next queued action of every active env (zeros for the inactive ones)."""
+        out = np.zeros((len(self.queues), 14), dtype=np.float32)
+        for i in np.flatnonzero(active):
+            out[i] = self.queues[i].popleft()
+        return out
+
     def inference_log(self) -> tuple[list[float], np.ndarray]:
         return list(self._calls_ms), self._env_s.copy()
 

@@ -44,10 +44,7 @@ class ChunkPolicy(PolicyBase):
         if need.size:
             for i, chunk in zip(need, self._chunks(need), strict=True):
                 self.queues[i].extend(chunk[: self.n_action_steps])
-        out = np.zeros((self.n, 14), dtype=np.float32)
-        for i in np.flatnonzero(active):
-            out[i] = self.queues[i].popleft()
-        return out
+        return self._pop(active)
 
 
 class TemporalEnsemblePolicy(ChunkPolicy):

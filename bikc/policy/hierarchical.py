@@ -110,10 +110,7 @@ class HierarchicalPolicy(PolicyBase):
         gen = np.flatnonzero(active & (empty | new | reached))
         if gen.size:
             self._generate(gen)
-        out = np.zeros((self.n, 14), dtype=np.float32)
-        for i in np.flatnonzero(active):
-            out[i] = self.queues[i].popleft()
-        return out
+        return self._pop(active)
 
     def episode_info(self, i: int) -> dict[str, Any]:
         ev = self.events[i]
