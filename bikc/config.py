@@ -147,6 +147,13 @@ class EvaluateSection:
     device: str = "auto"  # auto: cuda when there is one
     eps: float = 0.06  # keypose reached: per-arm L2 over 7 joint values (paper: 0.06 in sim)
     mode_threshold: float = 0.5  # P(m = 1) above which a predicted keypose is in coordination mode
+    # Algorithm 1's reach test. Paper's text: on the action a_t, one L2 over both arms in coordination
+    # mode ("action", "joint"); the authors' code: on the observed joint state, per arm ("qpos", "per_arm").
+    reach_on: Literal["qpos", "action"] = "qpos"
+    coordination_norm: Literal["per_arm", "joint"] = "per_arm"
+    # "never": the next keypose is predicted only when the current one is reached (the paper); "chunk":
+    # it is drawn again before every new chunk while not reached (beyond the paper).
+    repredict: Literal["never", "chunk"] = "never"
     execution: Literal["chunk", "temporal_ensemble"] = "chunk"  # flat policies: chunks or ACT's ensemble
     ensemble_m: float = 0.01  # temporal ensembling weight exp(-m i) (ACT)
     videos: int = 2  # MP4s (and TensorBoard GIFs) of the first rollouts

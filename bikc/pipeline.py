@@ -242,15 +242,15 @@ def stage_evaluate(ctx: RunContext) -> None:
     with tqdm(total=total, desc=f"evaluate {cfg.method}", unit="rollout") as bar:
         results = evaluate_blocks(policy, to_container(cfg.task), ev, ctx.run_dir / "eval" / "videos", manifest,
                                   plugin_dirs=list(cfg.plugin_dirs), plugins=list(cfg.plugins), advance=bar.update)
-    results.update({"method": cfg.method, "run": str(ctx.run_dir), "checkpoint_step": step,
+    results.update({"method": cfg.method, "run": str(ctx.run_dir), "checkpoint_step": step, "seed": int(cfg.seed),
                     "eval_seconds": time.time() - start})
     write_results(ctx.run_dir, results)
     log_evaluation(ctx.run_dir / "eval" / "tensorboard", results, step,
                    hparams=flat_hparams({k: to_container(cfg[k]) if k != "method" else cfg.method
                                          for k in ("method", "trajectory", "train", "evaluate")}))
     a = results["aggregate"]
-    log.info("evaluate: overall %.1f%% over %d rollouts; %s; latency %.1f ms; %.0f s",
-             100 * a["overall"]["mean"], a["rollouts"],
+    log.info("evaluate: overall %.1f%% (95%% CI %.0f-%.0f%%) over %d rollouts; cumulative %s; latency %.1f ms; %.0f s",
+             100 * a["overall"]["mean"], 100 * a["overall_ci95"][0], 100 * a["overall_ci95"][1], a["rollouts"],
              ", ".join(f"{k} {100 * v['mean']:.0f}%" for k, v in a["stages"].items()),
              a["latency_ms"]["mean"] or float("nan"), results["eval_seconds"])
 

@@ -2,9 +2,11 @@
 
 ``results.json`` of a run holds, per evaluation seed block, the runner's summary, and their aggregate
 (mean and standard deviation over blocks). Success rates divide by the number of evaluated rollouts.
-Tables follow the paper's Tables I and IV: per-stage success (conditional, as the paper reports it),
-overall success, inference latency (ms per network call) and task duration (s, control time plus
-inference time, over the successful rollouts).
+Tables follow the paper's Tables I and IV: per-stage success, cumulative as the paper reports it (the
+fraction of all rollouts that reached the stage; a column never increases downwards), overall success
+with its 95% Wilson interval, inference latency (ms per network call) and task duration (s, control
+time plus inference time, over the successful rollouts). The conditional rates (stage reached given the
+previous one) are kept in results.json under ``aggregate.conditional``.
 """
 
 from __future__ import annotations
@@ -28,13 +30,28 @@ def _mean_std(values: Sequence[float | None]) -> dict[str, float | None]:
     return {"mean": float(np.mean(vals)), "std": float(np.std(vals)) if len(vals) > 1 else 0.0}
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95% for the default z)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
 def aggregate(blocks: Sequence[dict[str, Any]], stages: Sequence[str]) -> dict[str, Any]:
-    """Mean and std over seed blocks of each block's summary figures."""
+    """Mean and std over seed blocks of each block's summary figures; ``stages`` holds the cumulative
+    rates (the paper's convention), ``conditional`` the rates given the previous stage."""
     out: dict[str, Any] = {"blocks": len(blocks), "rollouts": int(sum(b["n"] for b in blocks))}
-    out["stages"] = {s: _mean_std([b["conditional"][s] for b in blocks]) for s in stages}
-    out["cumulative"] = {s: _mean_std([b["cumulative"][s] for b in blocks]) for s in stages}
+    out["stages"] = {s: _mean_std([b["cumulative"][s] for b in blocks]) for s in stages}
+    out["conditional"] = {s: _mean_std([b["conditional"][s] for b in blocks]) for s in stages}
     for key in ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds"):
         out[key] = _mean_std([b.get(key) for b in blocks])
+    successes = int(sum(b["counts"][stages[-1]] for b in blocks)) if stages else 0
+    out["successes"] = successes
+    out["overall_ci95"] = list(wilson_interval(successes, out["rollouts"]))
     return out
 
 
@@ -83,22 +100,47 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
     if not rows:
         return "(no evaluated runs)\n"
     stages = rows[0]["results"]["stages"]
-    head = ["method", *[f"{s} (%)" for s in stages], "overall (%)", "latency (ms)", "duration (s)", "rollouts", "wall (min)"]
+    head = ["method", *[f"{s} (%)" for s in stages], "overall (%)", "95% CI", "latency (ms)", "duration (s)", "rollouts", "wall (min)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         a = r["results"]["aggregate"]
-        cells = [r["method"], *[_pct(a["stages"][s]) for s in stages], _pct(a["overall"]), _num(a["latency_ms"]),
-                 _num(a["duration_s"], "{:.2f}"), str(a["rollouts"]),
+        cells = [r["method"], *[_pct(a["stages"][s]) for s in stages], _pct(a["overall"]), _ci(a.get("overall_ci95")),
+                 _num(a["latency_ms"]), _num(a["duration_s"], "{:.2f}"), str(a["rollouts"]),
                  "–" if r.get("wall_minutes") is None else f"{r['wall_minutes']:.1f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
+def seed_mean(rows: Sequence[dict[str, Any]], method: str) -> dict[str, Any]:
+    """One table row from runs of the same method with different training seeds: mean and std over the
+    seeds of each run's figures (each run's own mean over its evaluation blocks); the 95% interval pools
+    every rollout of every seed."""
+    aggs = [r["results"]["aggregate"] for r in rows]
+    stages = rows[0]["results"]["stages"]
+    agg: dict[str, Any] = {"blocks": sum(a["blocks"] for a in aggs), "rollouts": sum(a["rollouts"] for a in aggs)}
+    for group in ("stages", "conditional"):
+        agg[group] = {s: _mean_std([a[group][s]["mean"] for a in aggs]) for s in stages}
+    for key in ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds"):
+        agg[key] = _mean_std([a.get(key, {}).get("mean") for a in aggs])
+    successes = sum(int(a.get("successes", round(a["overall"]["mean"] * a["rollouts"]))) for a in aggs)
+    agg["successes"] = successes
+    agg["overall_ci95"] = list(wilson_interval(successes, agg["rollouts"]))
+    walls = [r.get("wall_minutes") for r in rows if r.get("wall_minutes") is not None]
+    return {"method": method, "results": {**rows[0]["results"], "aggregate": agg, "seeds": [r.get("seed") for r in rows]},
+            "wall_minutes": float(np.mean(walls)) if walls else None}
+
+
+def _ci(ci: Sequence[float] | None) -> str:
+    return "–" if not ci else f"{100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
+
+
 TABLE_NOTE = (
-    "Per-stage success is conditional on the previous stage (the paper's Table I); overall = last stage "
-    "reached / rollouts. Latency: mean wall time of one policy network call (the keypose predictor and "
+    "Per-stage success is cumulative, as in the paper's Table I: the percentage of all rollouts that reached "
+    "the stage (and every earlier one); overall = last stage. 95% CI: Wilson interval of the overall rate "
+    "over all rollouts. Latency: mean wall time of one policy network call (the keypose predictor and "
     "the trajectory generator count as separate calls). Duration: control time to success plus the "
-    "inference time spent in the episode, over successful rollouts. ± is the std over evaluation seed blocks.\n"
+    "inference time spent in the episode, over successful rollouts. ± is the std over evaluation seed "
+    "blocks (over training seeds in tools/compare.py's seed rows).\n"
 )
 
 
@@ -192,9 +234,9 @@ def log_evaluation(log_dir: Path, results: dict[str, Any], step: int, hparams: d
     a = results["aggregate"]
     writer = SummaryWriter(str(log_dir))
     try:
-        for s in results["stages"]:
+        for s in results["stages"]:  # cumulative (the paper's convention); conditional beside it
             writer.add_scalar(f"eval/success/{s}", a["stages"][s]["mean"], step)
-            writer.add_scalar(f"eval/success_cumulative/{s}", a["cumulative"][s]["mean"], step)
+            writer.add_scalar(f"eval/success_conditional/{s}", a["conditional"][s]["mean"], step)
         writer.add_scalar("eval/success/overall", a["overall"]["mean"], step)
         for key in ("latency_ms", "duration_s"):
             if a[key]["mean"] is not None:

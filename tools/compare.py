@@ -6,13 +6,17 @@ Examples:
   python tools/compare.py runs/insertion/* --out results/insertion
   python tools/compare.py runs/transfer_cube/bikc_plus/20261214-160000 runs/transfer_cube/cp/20261214-161000
 
-Each path is a run folder (with results.json) or a method folder (its latest evaluated run is used);
-evaluations made with tools/eval.py (``<run>/evals/<time>``) are added with --evals.
+Each path is a run folder (with results.json) or a method folder (its latest evaluated run is used, or
+the runs whose names match --run-name, a shell-style pattern); evaluations made with tools/eval.py
+(``<run>/evals/<time>``) are added with --evals. When several runs of one method were trained with
+different seeds, a row "<method> (mean of N seeds)" gives the mean ± std over the seeds:
+  python tools/compare.py runs/transfer_cube/* --run-name 'sweep_s*'
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import sys
 from pathlib import Path
 
@@ -20,6 +24,34 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import run_main  # noqa: E402
 
 ORDER = ["act", "dp", "cp", "bikc", "bikc_plus"]  # the paper's row order; others follow by name
+
+
+def run_seed(run: Path, res: dict) -> int | None:
+    """The training seed of a run: from its results, else from its saved config."""
+    if res.get("seed") is not None:
+        return int(res["seed"])
+    try:
+        import yaml
+
+        return int(yaml.safe_load((run / "config.yaml").read_text()).get("seed"))
+    except (OSError, TypeError, ValueError, AttributeError):
+        return None
+
+
+def with_seed_means(rows: list[dict]) -> list[dict]:
+    """After the runs of each method trained with several distinct seeds, a row with their mean ± std."""
+    from bikc.results import seed_mean
+
+    out: list[dict] = []
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(r["method"], []).append(r)
+    for method, group in groups.items():
+        out += group
+        runs = [r for r in group if r.get("seed") is not None]
+        if len(runs) >= 2 and len({r["seed"] for r in runs}) == len(runs):
+            out.append(seed_mean(runs, f"{method} (mean of {len(runs)} seeds)"))
+    return out
 
 
 def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) -> list[dict]:
@@ -36,7 +68,7 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
         if (path / "results.json").is_file() or (path / "config.yaml").is_file():
             candidates = [path]
         elif run_name is not None:
-            candidates = [path / run_name] if (path / run_name).is_dir() else []
+            candidates = sorted(p for p in path.iterdir() if p.is_dir() and fnmatch.fnmatch(p.name, run_name))
         else:  # the most recently evaluated run of this method
             done = [p for p in path.iterdir() if p.is_dir() and (p / "results.json").is_file()]
             candidates = sorted(done, key=lambda p: (p / "results.json").stat().st_mtime, reverse=True)[:1]
@@ -45,7 +77,8 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
             if res is not None:
                 stamps = read_stamps(run)
                 wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0 if stamps else None
-                rows.append({"method": res.get("method", run.parent.name), "results": res, "wall_minutes": wall, "run": run})
+                rows.append({"method": res.get("method", run.parent.name), "results": res, "wall_minutes": wall, "run": run,
+                             "seed": run_seed(run, res)})
             if with_evals and (run / "evals").is_dir():
                 for ev in sorted((run / "evals").iterdir()):
                     res = read_results(ev)
@@ -63,7 +96,7 @@ def main() -> int:
     p.add_argument("paths", nargs="+", type=Path, help="run folders or method folders")
     p.add_argument("--out", type=Path, help="output stem (default <common parent>/comparison): writes .md and .png")
     p.add_argument("--evals", action="store_true", help="also list evaluations made with tools/eval.py")
-    p.add_argument("--run-name", help="in method folders, use the run with this name (default: the latest evaluated)")
+    p.add_argument("--run-name", help="in method folders, use the runs whose names match this pattern (default: the latest evaluated)")
     args = p.parse_args()
     import os
 
@@ -81,6 +114,7 @@ def main() -> int:
     stem.parent.mkdir(parents=True, exist_ok=True)
     text = ""
     for task, task_rows in by_task.items():
+        task_rows = with_seed_means(task_rows)
         text += f"## {task}\n\n" + markdown_table(task_rows) + "\n"
         png = bar_chart(task_rows, stem.with_name(f"{stem.name}_{task}.png"), title=f"{task}: success per stage")
         text += f"![{task}]({png.name})\n\n"

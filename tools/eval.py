@@ -120,7 +120,7 @@ def main() -> int:
                                   plugin_dirs=[str(d) for d in plugin_dirs(dirs)], plugins=list(dict.fromkeys([*modules, *ckpt_mods])),
                                   advance=bar.update)
     label = args.label or cfg.method
-    results.update({"method": label, "run": str(args.run or ""), "checkpoint_step": policy.generator.checkpoint_step,
+    results.update({"method": label, "run": str(args.run or ""), "checkpoint_step": policy.generator.checkpoint_step, "seed": int(cfg.seed),
                     "checkpoints": {"trajectory": str(traj), "keypose_predictor": str(kp) if kp else None},
                     "sampling": {"trajectory": args.sampling, "keypose": args.keypose_sampling},
                     "nfe": getattr(policy.generator.head, "nfe", None), "eval_seconds": time.time() - start})

@@ -19,6 +19,7 @@ from bikc.data.shards import DataError, Episode, read_episodes, read_manifest
 from bikc.keyposes.coordination import identify_coordination
 from bikc.keyposes.identifiers import IdentifyContext
 from bikc.keyposes.kinematics import ArmKinematics
+from bikc.keyposes.merging import enforce_bimanual_gap
 from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
 from bikc.keyposes.settings import KeyposeSection
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
@@ -80,7 +81,7 @@ class Labeller:
         if seq.length != sig.length:
             raise DataError(f"episode {ep.key}: the identifier gave {seq.length} contact graphs for {sig.length} steps")
         coord = identify_coordination(seq, s.principles, s.handover_max_gap, s.fill_gap)
-        merged = self.merge(raw, coord.mask, ep.arrays["qpos"])
+        merged = enforce_bimanual_gap(self.merge(raw, coord.mask, ep.arrays["qpos"]), ep.arrays["qpos"], s.bimanual_min_gap)
         warnings = []
         for arm, steps in raw.items():
             if len(steps) <= 2:

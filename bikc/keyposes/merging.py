@@ -43,6 +43,41 @@ def _next_at_or_after(steps: list[int], t: int) -> int:
     return steps[-1]
 
 
+def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: int) -> BimanualKeyposes:
+    """Merge bimanual keyposes closer than ``min_gap`` steps (a cluster spans less than ``min_gap`` from
+    its first step): the cluster's last step survives, since its sub-stage is complete only once all of
+    its events happened. Each arm's keypose steps inside a cluster move to the survivor, the keyposes are
+    recomputed from them (an arm without a keypose at a step heads for its next one), and the survivor is
+    in coordination mode if any keypose of its cluster was. The first and last steps always stay; steps
+    within ``min_gap`` of the start form their own clusters (the start is not a target)."""
+    steps = list(merged.steps)
+    if min_gap <= 1 or len(steps) <= 2:
+        return merged
+    survivor: dict[int, int] = {steps[0]: steps[0]}
+    modes: dict[int, int] = {steps[0]: merged.modes[0]}
+    cluster: list[int] = []
+
+    def close(cluster: list[int]) -> None:
+        last = cluster[-1]
+        for t in cluster:
+            survivor[t] = last
+        modes[last] = max(merged.modes[steps.index(t)] for t in cluster)
+
+    for t in steps[1:]:
+        if cluster and t - cluster[0] >= min_gap:
+            close(cluster)
+            cluster = []
+        cluster.append(t)
+    close(cluster)  # holds the last step, which therefore survives
+    kept = sorted(set(survivor.values()))
+    arm_steps = {arm: sorted({survivor[t] for t in s}) for arm, s in merged.arm_steps.items()}
+    keyposes = np.zeros((len(kept), qpos.shape[1]), dtype=np.float64)
+    for j, t in enumerate(kept):
+        for arm, sl in ARM_SLICE.items():
+            keyposes[j, sl] = qpos[_next_at_or_after(arm_steps[arm], t), sl]
+    return BimanualKeyposes(steps=kept, keyposes=keyposes, modes=[modes[t] for t in kept], arm_steps=arm_steps)
+
+
 @dataclass
 class CoordinationMergeConfig:
     pass

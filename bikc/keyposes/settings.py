@@ -19,6 +19,9 @@ class KeyposeSection:
         default_factory=lambda: [{"name": "gripper_event"}, {"name": "ee_stall"}]
     )
     min_gap: int = 10  # steps between two keyposes of one arm
+    # Steps between two bimanual keyposes (after merging both arms'): closer ones merge into the later
+    # one. 1 keeps every merged keypose (two arms' events 2 steps apart make a 2-step sub-stage).
+    bimanual_min_gap: int = 1
     identifier: dict[str, Any] = _node("sim_contact")
     merge: dict[str, Any] = _node("coordination")
     principles: list[int] = field(default_factory=lambda: [1, 2, 3])
@@ -29,8 +32,8 @@ class KeyposeSection:
     name: str | None = None  # sidecar name; default "<identifier>-<merge>"
 
     def __post_init__(self) -> None:
-        if self.min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
-            raise ValueError("min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
+        if self.min_gap < 1 or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
+            raise ValueError("min_gap and bimanual_min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
         bad = [p for p in self.principles if p not in (1, 2, 3)]
         if bad:
             raise ValueError(f"principles are 1, 2 and 3; got {bad}")

@@ -2,16 +2,24 @@
 
 At the start of an episode the keypose predictor g_w gives (k_nxt, m_nxt) from the observation and the
 start pose k_0 (the observed joint state). The trajectory generator pi_theta produces chunks of H_a
-actions conditioned on k_nxt, of which ``n_action_steps`` are executed. After every step the observed
-joint state q is compared with k_nxt, per arm (7 joint values each, L2):
+actions conditioned on k_nxt, of which ``n_action_steps`` are executed. After every step a reference
+joint vector is compared with k_nxt (L2; the arms' 7 joint values each):
 
-* coordination mode (m_nxt = 1): reached when both arms are within eps;
+* coordination mode (m_nxt = 1): reached when both arms are within eps (``coordination_norm: per_arm``,
+  as the authors' code does) or when the 14-value L2 over both arms is below eps (``joint``, as the
+  paper's Algorithm 1 writes it);
 * otherwise: reached when either arm is within eps.
 
-On reaching it, k_cur <- k_nxt, the predictor gives the next (k_nxt, m_nxt) from the current
-observation and k_cur, and the rest of the queued chunk is dropped: it was generated towards the
-keypose just reached and, as the training chunks are padded past t_{j+1}, ends by holding it. A new chunk
-conditioned on the new keypose is generated at once. Every env keeps its own keyposes and queue.
+The reference (``reach_on``) is the observed joint state q_t (``qpos``, the authors' code) or the action
+a_t just executed (``action``, the paper's text). On reaching it, k_cur <- k_nxt, the predictor gives the
+next (k_nxt, m_nxt) from the current observation and k_cur, and the rest of the queued chunk is
+dropped: it was generated towards the keypose just reached and, as the training chunks are padded past
+t_{j+1}, ends by holding it. A new chunk conditioned on the new keypose is generated at once.
+
+Beyond the paper, ``repredict: chunk`` draws (k_nxt, m_nxt) again from the current observation and k_cur
+before every new chunk while k_nxt is not reached, so one bad draw of the predictor does not persist
+for the rest of the episode (the paper predicts only at switches: ``repredict: never``). Every env keeps
+its own keyposes and queue.
 """
 
 from __future__ import annotations
@@ -27,11 +35,22 @@ from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, histor
 ARM = 7  # joint values per arm in the 14-dim joint state: 6 joints + the gripper
 
 
-def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float) -> np.ndarray:
-    """(B,) bool: Algorithm 1's Phi_1 (coordination, both arms within eps) or Phi_2 (either arm)."""
+REACH_ON = ("qpos", "action")
+COORDINATION_NORMS = ("per_arm", "joint")
+REPREDICT = ("never", "chunk")
+
+
+def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,
+                    coordination_norm: str = "per_arm") -> np.ndarray:
+    """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below
+    eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps)."""
     d_left = np.linalg.norm(qpos[:, :ARM] - keypose[:, :ARM], axis=1)
     d_right = np.linalg.norm(qpos[:, ARM:] - keypose[:, ARM:], axis=1)
-    both, either = (d_left < eps) & (d_right < eps), (d_left < eps) | (d_right < eps)
+    if coordination_norm == "joint":
+        both = np.hypot(d_left, d_right) < eps
+    else:
+        both = (d_left < eps) & (d_right < eps)
+    either = (d_left < eps) | (d_right < eps)
     return np.where(coordination, both, either)
 
 
@@ -43,6 +62,9 @@ class HierarchicalPolicy(PolicyBase):
         n_action_steps: int = 8,
         eps: float = 0.06,  # paper Sec. V: 0.06 in simulation, 0.2 on the real robot
         mode_threshold: float = 0.5,  # P(m = 1) above which a keypose is in coordination mode
+        reach_on: str = "qpos",  # "qpos": observed joint state (authors' code); "action": a_t (paper's text)
+        coordination_norm: str = "per_arm",  # "per_arm" (authors' code) or "joint" (paper's text)
+        repredict: str = "never",  # "never" (paper) or "chunk": redraw the keypose before every new chunk
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
@@ -54,6 +76,11 @@ class HierarchicalPolicy(PolicyBase):
         check_state_layout([predictor, generator])
         self.in_pred, self.in_gen = ModelInputs.of(predictor), ModelInputs.of(generator)
         self.n_action_steps, self.eps, self.mode_threshold, self.seed = int(n_action_steps), float(eps), float(mode_threshold), int(seed)
+        for name, value, allowed in (("reach_on", reach_on, REACH_ON), ("coordination_norm", coordination_norm, COORDINATION_NORMS),
+                                     ("repredict", repredict, REPREDICT)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {list(allowed)}, got '{value}'")
+        self.reach_on, self.coordination_norm, self.repredict = reach_on, coordination_norm, repredict
         if not 1 <= self.n_action_steps <= generator.horizon:
             raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
         self.history = history_for(predictor, generator)
@@ -65,6 +92,7 @@ class HierarchicalPolicy(PolicyBase):
         self.k_cur = np.zeros((n, 14), dtype=np.float32)
         self.k_nxt = np.zeros((n, 14), dtype=np.float32)
         self.m_nxt = np.zeros(n, dtype=bool)
+        self.last_action = np.zeros((n, 14), dtype=np.float32)
         self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
         self.started = np.zeros(n, dtype=bool)
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
@@ -73,14 +101,20 @@ class HierarchicalPolicy(PolicyBase):
         self._start_log(n)
 
     # -- the two networks ---------------------------------------------------------------------------
-    def _predict_keyposes(self, rows: np.ndarray, t: np.ndarray) -> None:
+    def _predict_keyposes(self, rows: np.ndarray, t: np.ndarray, redraw: bool = False) -> None:
         batch = self.history.batch(rows, self.in_pred, self.device)
         batch["keypose_cur"] = torch.as_tensor(self.k_cur[rows], device=self.device)
         k, p = self._timed(rows, self.predictor.predict, batch, generator=self.rng)
         self.k_nxt[rows] = k.cpu().numpy()
         self.m_nxt[rows] = p.cpu().numpy() > self.mode_threshold
         for i, pi in zip(rows, p.cpu().numpy(), strict=True):
-            self.events[i].append({"t": int(t[i]), "keypose": self.k_nxt[i].tolist(), "p_coordination": float(pi)})
+            event = {"t": int(t[i]), "keypose": self.k_nxt[i].tolist(), "p_coordination": float(pi)}
+            if redraw:  # the same sub-stage's keypose drawn again: it replaces the last one
+                event = {**event, "first_t": self.events[i][-1].get("first_t", self.events[i][-1]["t"]),
+                         "redraws": self.events[i][-1].get("redraws", 0) + 1}
+                self.events[i][-1] = event
+            else:
+                self.events[i].append(event)
 
     def _generate(self, rows: np.ndarray) -> None:
         batch = self.history.batch(rows, self.in_gen, self.device)
@@ -98,21 +132,29 @@ class HierarchicalPolicy(PolicyBase):
         self.history.push(obs)
         new = active & ~self.started  # first step of an episode: k_0 is the start pose
         self.k_cur[new] = qpos[new]
-        reached = active & self.started & keypose_reached(qpos, self.k_nxt, self.m_nxt, self.eps)
+        ref = qpos if self.reach_on == "qpos" else self.last_action
+        reached = active & self.started & keypose_reached(ref, self.k_nxt, self.m_nxt, self.eps, self.coordination_norm)
         for i in np.flatnonzero(reached):
             self.events[i][-1]["reached_at"] = int(t[i])
         self.k_cur[reached] = self.k_nxt[reached]
         switch = np.flatnonzero(new | reached)
         if switch.size:
             self._predict_keyposes(switch, t)
+        empty = np.array([not q for q in self.queues], dtype=bool)
+        if self.repredict == "chunk":
+            redraw = np.flatnonzero(active & self.started & empty & ~new & ~reached)
+            if redraw.size:
+                self._predict_keyposes(redraw, t, redraw=True)
         self.started |= active
-        empty = np.array([not q for q in self.queues])
         gen = np.flatnonzero(active & (empty | new | reached))
         if gen.size:
             self._generate(gen)
-        return self._pop(active)
+        out = self._pop(active)
+        self.last_action[active] = out[active]
+        return out
 
     def episode_info(self, i: int) -> dict[str, Any]:
         ev = self.events[i]
         return {"keyposes_predicted": len(ev), "keyposes_reached": sum("reached_at" in e for e in ev),
-                "coordination_keyposes": sum(e["p_coordination"] > self.mode_threshold for e in ev), "events": ev}
+                "coordination_keyposes": sum(e["p_coordination"] > self.mode_threshold for e in ev),
+                "keypose_redraws": sum(e.get("redraws", 0) for e in ev), "events": ev}

@@ -66,7 +66,9 @@ def build_policy(evaluate: dict[str, Any], trajectory_ckpt: str | Path, keypose_
             raise BikcError(f"{trajectory_ckpt} is keypose-conditioned: give the keypose predictor's checkpoint too")
         predictor = load_module(keypose_ckpt, ema=evaluate.get("ema", True))
         return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=evaluate["eps"],
-                                  mode_threshold=evaluate["mode_threshold"], seed=seed, device=device)
+                                  mode_threshold=evaluate["mode_threshold"], reach_on=evaluate.get("reach_on", "qpos"),
+                                  coordination_norm=evaluate.get("coordination_norm", "per_arm"),
+                                  repredict=evaluate.get("repredict", "never"), seed=seed, device=device)
     if evaluate.get("execution", "chunk") == "temporal_ensemble":
         return TemporalEnsemblePolicy(generator, m=evaluate.get("ensemble_m", 0.01), seed=seed, device=device)
     return ChunkPolicy(generator, n_action_steps=n_action_steps, seed=seed, device=device)

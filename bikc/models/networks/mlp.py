@@ -1,8 +1,20 @@
-"""A conditional MLP denoiser for small, flat samples (keyposes, low-dim toy problems)."""
+"""A conditional MLP denoiser for small, flat samples (keyposes, low-dim action chunks).
+
+Two ways for the noise level and the condition to reach the network (``conditioning``):
+
+* ``film`` (default): the flattened sample x_t, the step embedding and the condition are the input,
+  and every hidden layer is modulated by a per-unit scale and shift computed from the step embedding
+  and the condition (FiLM, as in the 1-D UNet). A consistency model's network has to change its behaviour over three orders of magnitude of
+  noise level (near sigma_max it must ignore x_t and output the data from the condition alone); a
+  network whose every layer sees the noise level can do that, one that sees it once at the input
+  learns it slowly.
+* ``concat``: the step embedding and the condition are concatenated with x_t at the input only.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 from torch import nn
@@ -16,6 +28,7 @@ class MLPConfig:
     hidden_dims: list[int] = field(default_factory=lambda: [256, 256, 256])
     step_embed_dim: int = 128
     activation: str = "mish"
+    conditioning: Literal["film", "concat"] = "film"
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:
@@ -27,19 +40,42 @@ class MLPConfig:
 _ACTIVATIONS = {"mish": nn.Mish, "relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
 
 
+class FiLMLayer(nn.Module):
+    """act(W h * (1 + scale(c)) + shift(c)): a linear layer whose output the condition modulates."""
+
+    def __init__(self, din: int, dout: int, cond_dim: int, act: type[nn.Module]) -> None:
+        super().__init__()
+        self.linear = nn.Linear(din, dout)
+        self.film = nn.Linear(cond_dim, 2 * dout)
+        nn.init.zeros_(self.film.weight)  # starts as a plain layer: scale 1, shift 0
+        nn.init.zeros_(self.film.bias)
+        self.act = act()
+
+    def forward(self, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        scale, shift = self.film(c).chunk(2, dim=-1)
+        return self.act(self.linear(h) * (1.0 + scale) + shift)
+
+
 @NETWORKS.register("mlp", config=MLPConfig)
 class MLPDenoiser(nn.Module):
-    """x_t (B, T, D) flattened, concatenated with the step embedding and the condition -> (B, T, D)."""
+    """x_t (B, T, D) flattened, step t (B,), condition (B, C) -> (B, T, D)."""
 
     def __init__(self, cfg: MLPConfig, sample_shape: tuple[int, int], cond_dim: int, in_shape=None, **_: object) -> None:
         super().__init__()
         self.sample_shape = tuple(sample_shape)
+        self.film = cfg.conditioning == "film"
         flat = self.sample_shape[0] * self.sample_shape[1]
         in_flat = int(in_shape[0]) * int(in_shape[1]) if in_shape is not None else flat
         act = _ACTIVATIONS[cfg.activation]
         self.step_embed = nn.Sequential(
             SinusoidalEmbedding(cfg.step_embed_dim), nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act()
         )
+        if self.film:
+            c_dim = cfg.step_embed_dim + cond_dim
+            widths = [in_flat + c_dim, *cfg.hidden_dims]
+            self.layers = nn.ModuleList(FiLMLayer(a, b, c_dim, act) for a, b in zip(widths[:-1], widths[1:], strict=True))
+            self.out = nn.Linear(widths[-1], flat)
+            return
         layers: list[nn.Module] = []
         width = in_flat + cfg.step_embed_dim + cond_dim
         for h in cfg.hidden_dims:
@@ -50,5 +86,10 @@ class MLPDenoiser(nn.Module):
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         b = x.shape[0]
-        h = torch.cat([x.reshape(b, -1), self.step_embed(t), cond.reshape(b, -1)], dim=-1)
-        return self.body(h).view(b, *self.sample_shape)
+        c = torch.cat([self.step_embed(t), cond.reshape(b, -1)], dim=-1)
+        if not self.film:
+            return self.body(torch.cat([x.reshape(b, -1), c], dim=-1)).view(b, *self.sample_shape)
+        h = torch.cat([x.reshape(b, -1), c], dim=-1)
+        for layer in self.layers:
+            h = layer(h, c)
+        return self.out(h).view(b, *self.sample_shape)

@@ -1,0 +1,176 @@
+"""Offline diagnostics of a trained run on its held-out demonstrations (``tools/diagnose.py``).
+
+Three questions a user tuning a task asks before looking at closed-loop rollouts:
+
+* keypose predictor: how far are its samples from the labelled next keypose, per arm, for random draws
+  (the paper's sampling) and for the deterministic sample (noise at its centre)? How much do random
+  draws scatter around their own mean? How often is a draw within eps of the label, in the sense of the
+  reach rule (coordination: both arms; otherwise either)?
+* trajectory generator: the action error of random and deterministic chunks and the spread of random
+  chunks for the same observation;
+* the labels themselves: replaying a demonstration's own joint states against its labels, how often does
+  the reach rule fire within a few steps of a sub-stage's start (a "micro sub-stage" that ends before it
+  began), and how often does it never fire before the next keypose step?
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from bikc.data.datamodule import DataSpec, EpisodeSamples
+from bikc.data.shards import Episode
+from bikc.policy.base import ModelInputs
+from bikc.policy.hierarchical import ARM, keypose_reached
+
+
+def _spec_for(module: torch.nn.Module, mode: str, folder: str, labels: str | None) -> DataSpec:
+    inputs = ModelInputs.of(module)
+    horizon = int(getattr(module, "horizon", 16))
+    return DataSpec(folder=folder, mode=mode, labels=labels, cameras=list(inputs.cameras) or None,
+                    obs_horizon=inputs.obs_horizon, horizon=horizon, use_object_state=inputs.use_object_state)
+
+
+def _batches(samples: Sequence[dict[str, Any]], keys: Iterable[str], size: int):
+    keys = list(keys)
+    for i in range(0, len(samples), size):
+        part = samples[i : i + size]
+        b = {k: torch.as_tensor(np.stack([s[k] for s in part])) for k in keys if k in part[0]}
+        if "images" in part[0]:
+            b["images"] = {c: torch.as_tensor(np.stack([s["images"][c] for s in part])) for c in part[0]["images"]}
+        yield part, b
+
+
+def _with_temperature(head: torch.nn.Module, temperature: float):
+    """A context that sets a head's ``sample_temperature`` (None: the head has no such setting)."""
+    cfg = getattr(head, "cfg", None)
+    if cfg is None or not dataclasses.is_dataclass(cfg) or "sample_temperature" not in {f.name for f in dataclasses.fields(cfg)}:
+        return None
+
+    class _Ctx:
+        def __enter__(self):
+            head.cfg = dataclasses.replace(cfg, sample_temperature=temperature)
+
+        def __exit__(self, *exc):
+            head.cfg = cfg
+
+    return _Ctx()
+
+
+def _samples(episodes: Sequence[Episode], spec: DataSpec, labels: dict | None, stride: int) -> list[dict[str, Any]]:
+    expand = EpisodeSamples(spec, labels)
+    return [s for ep in episodes for s in expand(ep) if s["t"] % stride == 0]
+
+
+def keypose_diagnostics(predictor, episodes: Sequence[Episode], labels: dict, folder: str, labels_name: str,
+                        eps: float, draws: int = 8, stride: int = 4, seed: int = 0, mode_threshold: float = 0.5) -> dict[str, Any]:
+    """Per-arm errors of random and deterministic keypose samples on ``episodes`` (every ``stride``-th step)."""
+    samples = _samples(episodes, _spec_for(predictor, "keypose", folder, labels_name), labels, stride)
+    gen = torch.Generator().manual_seed(seed)
+    rand, det, target, modes, probs = [], [], [], [], []
+    for part, b in _batches(samples, ("state", "keypose_cur"), 512):
+        ks = []
+        for _ in range(draws):
+            k, p = predictor.predict(b, generator=gen)
+            ks.append(k.numpy())
+        rand.append(np.stack(ks, axis=1))  # (b, draws, 14)
+        probs.append(p.numpy())
+        ctx = _with_temperature(predictor.head, 0.0)
+        if ctx is not None:
+            with ctx:
+                det.append(predictor.predict(b, generator=gen)[0].numpy())
+        target.append(np.stack([s["keypose_next"] for s in part]))
+        modes.append(np.array([s["mode_next"] for s in part]))
+    rand_a, target_a, modes_a = np.concatenate(rand), np.concatenate(target), np.concatenate(modes).astype(bool)
+    out: dict[str, Any] = {"samples": int(len(target_a)), "draws": draws, "eps": eps}
+    out["random"] = _keypose_errors(rand_a, target_a, modes_a, eps)
+    spread = rand_a - rand_a.mean(axis=1, keepdims=True)
+    out["random"]["spread_left"] = float(np.linalg.norm(spread[..., :ARM], axis=-1).mean())
+    out["random"]["spread_right"] = float(np.linalg.norm(spread[..., ARM:], axis=-1).mean())
+    if det:
+        out["deterministic"] = _keypose_errors(np.concatenate(det)[:, None], target_a, modes_a, eps)
+    p = np.concatenate(probs)
+    out["mode_accuracy"] = float(((p > mode_threshold) == modes_a).mean())
+    return out
+
+
+def _keypose_errors(pred: np.ndarray, target: np.ndarray, modes: np.ndarray, eps: float) -> dict[str, float]:
+    """``pred`` (N, draws, 14) against ``target`` (N, 14)."""
+    d_left = np.linalg.norm(pred[..., :ARM] - target[:, None, :ARM], axis=-1)  # (N, draws)
+    d_right = np.linalg.norm(pred[..., ARM:] - target[:, None, ARM:], axis=-1)
+    n, k = d_left.shape
+    flat_pred, flat_target = pred.reshape(n * k, -1), np.repeat(target, k, axis=0)
+    within = keypose_reached(flat_pred, flat_target, np.repeat(modes, k), eps)
+    return {"l2_left": float(d_left.mean()), "l2_right": float(d_right.mean()),
+            "within_eps_left": float((d_left < eps).mean()), "within_eps_right": float((d_right < eps).mean()),
+            "within_eps_rule": float(within.mean())}
+
+
+def trajectory_diagnostics(generator, episodes: Sequence[Episode], labels: dict | None, folder: str, labels_name: str | None,
+                           draws: int = 4, stride: int = 4, seed: int = 0) -> dict[str, Any]:
+    """Action error of random and deterministic chunks and the spread of random chunks (per joint, rad or
+    normalized gripper units), over ``episodes``."""
+    use_kp = bool(getattr(generator, "use_keypose", False))
+    spec = _spec_for(generator, "trajectory", folder, labels_name if use_kp else None)
+    samples = _samples(episodes, spec, labels if use_kp else None, stride)
+    gen = torch.Generator().manual_seed(seed)
+    rand, det, target = [], [], []
+    keys = ("state", "keypose_next") if use_kp else ("state",)
+    for part, b in _batches(samples, keys, 512):
+        rand.append(np.stack([generator.predict_chunk(b, generator=gen).numpy() for _ in range(draws)], axis=1))
+        ctx = _with_temperature(generator.head, 0.0)
+        if ctx is not None:
+            with ctx:
+                det.append(generator.predict_chunk(b, generator=gen).numpy())
+        target.append(np.stack([s["action"] for s in part]))
+    rand_a, target_a = np.concatenate(rand), np.concatenate(target)  # (N, draws, H, 14), (N, H, 14)
+    out: dict[str, Any] = {"samples": int(len(target_a)), "draws": draws}
+    out["random"] = {"action_mse": float(((rand_a - target_a[:, None]) ** 2).mean()),
+                     "first_action_abs": float(np.abs(rand_a[:, :, 0] - target_a[:, None, 0]).mean()),
+                     "spread_std": float(rand_a.std(axis=1).mean())}
+    if det:
+        det_a = np.concatenate(det)
+        out["deterministic"] = {"action_mse": float(((det_a - target_a) ** 2).mean()),
+                                "first_action_abs": float(np.abs(det_a[:, 0] - target_a[:, 0]).mean())}
+    return out
+
+
+def label_replay(episodes: Sequence[Episode], labels: dict, eps: float, early: int = 5) -> dict[str, Any]:
+    """Replay each demonstration's observed joint states against its own labels with the reach rule.
+
+    For sub-stage j (steps t_j .. t_{j+1}) the first step t >= t_j at which q_t reaches k_{j+1} (both
+    arms in coordination mode, either arm otherwise): ``early`` counts sub-stages where that happens
+    within ``early`` steps of t_j, ``never`` those where it does not happen before t_{j+1} + ``early``.
+    """
+    n_sub = n_early = n_never = 0
+    lags: list[int] = []
+    counts: list[int] = []
+    for ep in episodes:
+        lab = labels.get(ep.key)
+        if lab is None:
+            continue
+        q = ep.arrays["qpos"].astype(np.float32)
+        steps, kp, modes = lab["steps"], np.asarray(lab["keyposes"], dtype=np.float32), np.asarray(lab["modes"], dtype=bool)
+        counts.append(len(steps))
+        for j in range(len(steps) - 1):
+            lo, hi = steps[j], steps[j + 1]
+            end = min(len(q), hi + early + 1)
+            window = q[lo:end]
+            fired = keypose_reached(window, np.repeat(kp[j + 1][None], len(window), 0), np.repeat(modes[j + 1], len(window)), eps)
+            n_sub += 1
+            hits = np.flatnonzero(fired)
+            if not hits.size:
+                n_never += 1
+                continue
+            first = lo + int(hits[0])
+            lags.append(first - hi)
+            if first - lo <= early:
+                n_early += 1
+    hist = {int(k): int(v) for k, v in zip(*np.unique(counts, return_counts=True), strict=True)} if counts else {}
+    return {"episodes": len(counts), "substages": n_sub, "fires_early": n_early, "never_fires": n_never, "eps": eps,
+            "early_steps": early, "fire_minus_keypose_step_median": float(np.median(lags)) if lags else None,
+            "keyposes_per_episode": hist}
