@@ -127,10 +127,20 @@ class TrainSection:
     ema: bool = True
     devices: int = 1
     accelerator: str = "auto"
+    # torch intra-op threads for training (null: one per core). Two trainings side by side should split
+    # the cores (e.g. 1 each on 2 cores); fit.py warns when another torch process is busy.
+    threads: int | None = None
+    # Std of a Gaussian offset added to the normalized state while training (0: none). The demonstrated
+    # absolute joint targets then also teach the way back from slightly displaced states.
+    state_noise: float = 0.0
 
     def __post_init__(self) -> None:
         if self.batch_size < 1 or self.max_steps < 1 or self.lr <= 0:
             raise ValueError("train.batch_size and train.max_steps must be >= 1 and train.lr > 0")
+        if self.state_noise < 0:
+            raise ValueError(f"train.state_noise must be >= 0, got {self.state_noise}")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"train.threads must be >= 1 (or null: one per core), got {self.threads}")
 
 
 @dataclass

@@ -169,12 +169,20 @@ def _fit(ctx: RunContext, level: str) -> None:
         val_episodes=train["val_episodes"], batch_size=train["batch_size"], num_workers=train["num_workers"],
         shuffle_buffer=train["shuffle_buffer"], seed=cfg.seed,
     )
+    import torch
+
+    from bikc.cpu import set_threads, warn_if_cores_busy
+
+    threads = set_threads(train.get("threads"))
+    if train["accelerator"] == "cpu" or (train["accelerator"] == "auto" and not torch.cuda.is_available()):
+        log.info("%s: training on the CPU with %d torch threads", level, threads)
+        warn_if_cores_busy()
     L.seed_everything(cfg.seed, workers=True)
     dm = BikcDataModule(spec)
     dm.setup()
     obs_spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": spec.obs_horizon, "cameras": cameras or [],
                 "image_shape": tuple(dm.meta["image_shape"])}
-    settings = {k: train[k] for k in ("lr", "weight_decay", "warmup_steps", "max_steps", "grad_clip")}
+    settings = {k: train[k] for k in ("lr", "weight_decay", "warmup_steps", "max_steps", "grad_clip", "state_noise")}
     cls, monitor = (KeyposePredictor, "val/keypose_l2") if level == "keypose_predictor" else (TrajectoryGenerator, "val/action_mse")
     model = cls(section, obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
     out = ctx.run_dir / level
@@ -253,6 +261,10 @@ def stage_evaluate(ctx: RunContext) -> None:
              100 * a["overall"]["mean"], 100 * a["overall_ci95"][0], 100 * a["overall_ci95"][1], a["rollouts"],
              ", ".join(f"{k} {100 * v['mean']:.0f}%" for k, v in a["stages"].items()),
              a["latency_ms"]["mean"] or float("nan"), results["eval_seconds"])
+    if results.get("keyposes"):
+        k = results["keyposes"]
+        log.info("evaluate: keyposes per episode: %.2f predicted, %.2f reached (episodes by keyposes reached: %s)",
+                 k["predicted_mean"], k["reached_mean"], k["reached_histogram"])
 
 
 def stage_report(ctx: RunContext) -> None:
@@ -268,6 +280,18 @@ def stage_report(ctx: RunContext) -> None:
     wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0
     title = f"# {cfg.method} on {cfg.task.name}\n\nRun: `{ctx.run_dir}`; trajectory generator at step {results.get('checkpoint_step')}.\n\n"
     text = title + markdown_table([{"method": cfg.method, "results": results, "wall_minutes": wall}]) + "\n" + TABLE_NOTE
+    if results.get("keyposes"):
+        k = results["keyposes"]
+        text += (f"\nKeyposes per episode: {k['predicted_mean']:.2f} predicted, {k['reached_mean']:.2f} reached; "
+                 f"episodes by the number of keyposes reached: {k['reached_histogram']}.\n")
+    label = ctx.run_dir / "label.json"
+    if label.is_file():
+        import json
+
+        lab = json.loads(label.read_text())
+        if "keyposes_min" in lab:
+            text += (f"\nLabelled keyposes per demonstration: min {lab['keyposes_min']} / mean {lab['keyposes_mean']:.1f} / "
+                     f"max {lab['keyposes_max']}; {100 * lab['coordination_fraction']:.1f}% of steps in coordination.\n")
     if cfg.trajectory.keypose != "none":
         from bikc.keyposes.label import validate_section
         from bikc.results_plots import plot_predicted_keyposes
@@ -300,7 +324,7 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
     if stage not in STAGE_INPUTS:
         return None
     parts = {k: to_container(cfg[k]) if hasattr(cfg[k], "keys") else cfg[k] for k in STAGE_INPUTS[stage]}
-    for k in ("num_workers", "devices", "accelerator", "val_every_steps"):
+    for k in ("num_workers", "devices", "accelerator", "val_every_steps", "threads"):
         parts["train"].pop(k, None)  # how training runs, not what it learns
     if stage == "fit_trajectory":
         parts["trajectory"].pop("n_action_steps", None)  # a deployment setting

@@ -81,7 +81,23 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir:
         out = evaluate(policy, spec, advance=advance)
         blocks.append(out["summary"])
         episodes += [{**e, "block": b} for e in out["episodes"]]
-    return {"task": task["name"], "stages": stages, "aggregate": aggregate(blocks, stages), "blocks": blocks, "episodes": episodes}
+    out = {"task": task["name"], "stages": stages, "aggregate": aggregate(blocks, stages), "blocks": blocks, "episodes": episodes}
+    kp = keypose_summary(episodes)
+    if kp:
+        out["keyposes"] = kp
+    return out
+
+
+def keypose_summary(episodes: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """How many keyposes a hierarchical policy predicted and reached per episode (None for flat ones)."""
+    infos = [e["policy"] for e in episodes if isinstance(e.get("policy"), dict) and "keyposes_predicted" in e["policy"]]
+    if not infos:
+        return None
+    reached = [int(i["keyposes_reached"]) for i in infos]
+    return {"predicted_mean": float(np.mean([i["keyposes_predicted"] for i in infos])),
+            "reached_mean": float(np.mean(reached)),
+            "reached_histogram": {int(k): int(v) for k, v in zip(*np.unique(reached, return_counts=True), strict=True)},
+            "redraws_mean": float(np.mean([i.get("keypose_redraws", 0) for i in infos]))}
 
 
 # -- tables ------------------------------------------------------------------------------------------

@@ -4,7 +4,7 @@ import numpy as np
 
 import bikc.builtins  # noqa: F401
 from bikc.keyposes.coordination import ContactSequence, close_gaps, identify_coordination, principle_handover
-from bikc.keyposes.merging import CoordinationMerge, UnionMerge
+from bikc.keyposes.merging import CoordinationMerge, UnionMerge, enforce_bimanual_gap
 from bikc.keyposes.rules import EpisodeSignals, GripperEvent, GripperEventConfig, min_gap_filter, onsets
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
 
@@ -115,6 +115,30 @@ def test_union_merge_on_fig2b():
     assert out.steps == [0, t1, t2, t3, T - 1]
     np.testing.assert_array_equal(out.keyposes, q[out.steps])  # both arms' state at every step
     assert out.modes == [1] * 5
+
+
+def test_bimanual_gap_merges_close_keyposes_into_the_later_one():
+    T = 400
+    q = np.arange(T, dtype=np.float64)[:, None] * np.ones((1, 14))  # q_t = t in every joint
+    steps = [0, 155, 157, 167, 248, 296, 298, 370, 399]
+    arms = {"left": [0, 155, 296, 298, 399], "right": [0, 157, 167, 248, 296, 298, 370, 399]}
+    coord = np.zeros(T, bool)
+    coord[290:320] = True
+    merged = CoordinationMerge()(arms, coord, q)
+    assert merged.steps == steps
+    out = enforce_bimanual_gap(merged, q, 70)
+    assert out.steps == [0, 167, 298, 399] and out.modes == [0, 0, 1, 0]
+    assert out.arm_steps == {"left": [0, 167, 298, 399], "right": [0, 167, 298, 399]}
+    np.testing.assert_array_equal(out.keyposes, q[out.steps])
+    # clusters are anchored at their first step: no chain of events each < gap apart swallows the grasp
+    assert enforce_bimanual_gap(merged, q, 50).steps == [0, 167, 296, 298, 399]
+    assert enforce_bimanual_gap(merged, q, 1) is merged
+    # an arm whose only keypose in a cluster moved keeps heading for its next one elsewhere
+    arms = {"left": [0, 100, 399], "right": [0, 150, 399]}
+    out = enforce_bimanual_gap(CoordinationMerge()(arms, np.zeros(T, bool), q), q, 30)
+    assert out.steps == [0, 100, 150, 399]
+    out = enforce_bimanual_gap(CoordinationMerge()(arms, np.zeros(T, bool), q), q, 60)
+    assert out.steps == [0, 150, 399] and out.arm_steps["left"] == [0, 150, 399]
 
 
 def test_stage1_helpers():

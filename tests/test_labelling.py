@@ -46,10 +46,24 @@ def test_sim_contact_transfer_keyposes(recorded):
         (span,) = spans  # one coordination interval: the handover
         principles = {iv["principle"] for iv in lab["coordination"]["intervals"]}
         assert 2 in principles  # found as a handover, across the single-edge changes
+        # the preset's bimanual minimum gap leaves the paper's structure: start, the right arm's grasp
+        # (non-coordination), the handover (coordination), the retreat at the end
+        assert len(steps) == 4 and modes == [0, 0, 1, 0], (steps, modes)
         grasp = [t for t in lab["arm_steps_raw"]["right"] if 100 < t < span[0]]
-        assert grasp and all(modes[steps.index(t)] == 0 for t in grasp)  # right-arm grasp: non-coordination
+        assert grasp and steps[1] == max(t for t in grasp if t - grasp[0] < 70)
+        assert span[0] <= steps[2] <= span[1]
         keyposes = np.asarray(lab["keyposes"])
         assert keyposes.shape == (len(steps), 14) and len(lab["modes"]) == len(steps)
+        gripper = np.asarray(lab["keyposes"])[1, 13]
+        assert gripper < 0.7  # the grasp keypose holds the right gripper closed on the cube
+
+
+def test_without_a_bimanual_gap_the_two_arms_events_make_micro_substages(recorded):
+    tc, _ = recorded
+    _, summary = label_dataset(tc, preset("transfer_cube", bimanual_min_gap=1, name="nogap"))
+    labs = read_sidecar(tc, "nogap")["episodes"].values()
+    assert min(len(lab["steps"]) for lab in labs) > 4
+    assert any(min(np.diff(lab["steps"])) < 10 for lab in labs)  # e.g. the left's stall and the right's grasp
 
 
 def test_sim_contact_insertion_contact_phase_is_coordination(recorded):

@@ -60,6 +60,21 @@ def test_network_contract(name, T):
     out.sum().backward()
 
 
+@pytest.mark.parametrize("variant", [{"conditioning": "film"}, {"conditioning": "concat"}, {"conditioning": "concat", "input_gain": True},
+                                     {"conditioning": "film", "input_gain": True}, {"conditioning": "concat", "input_gate": True},
+                                     {"conditioning": "concat", "input_gate": True, "input_gain": True}])
+def test_mlp_variants_condition_on_the_step_and_the_condition(variant):
+    torch.manual_seed(0)
+    net = NETWORKS.build({"name": "mlp", "hidden_dims": [16, 16], **variant}, sample_shape=(4, 14), cond_dim=20)
+    for p in net.parameters():  # zero-initialised FiLM and gain layers would hide the inputs' effect
+        torch.nn.init.normal_(p, std=0.3)
+    x, t, c = torch.randn(2, 4, 14), torch.rand(2) * 10, torch.randn(2, 20)
+    out = net(x, t, c)
+    assert out.shape == (2, 4, 14) and torch.isfinite(out).all()
+    assert not torch.allclose(net(x, t + 3.0, c), out) and not torch.allclose(net(x, t, c + 1.0), out)
+    assert not torch.allclose(net(x + 1.0, t, c), out)
+
+
 @pytest.mark.parametrize("name", ENCODERS.names())
 def test_encoder_contract(name):
     spec = ObsSpec(state_dim=14, obs_horizon=2, cameras=["top", "left_wrist"], image_shape=(40, 48))

@@ -67,10 +67,10 @@ def obs(qpos: np.ndarray, t: int | np.ndarray, active=None):
             "active": np.ones(n, bool) if active is None else np.asarray(active)}
 
 
-def hierarchical(modes: list[int], n: int, n_action_steps: int = 8):
+def hierarchical(modes: list[int], n: int, n_action_steps: int = 8, **options):
     """A controller over the scripted networks, reset for ``n`` envs."""
     pred, gen = ScriptedPredictor(_targets(), modes=modes), ScriptedGenerator()
-    pol = HierarchicalPolicy(pred, gen, n_action_steps=n_action_steps, eps=0.06)
+    pol = HierarchicalPolicy(pred, gen, n_action_steps=n_action_steps, eps=0.06, **options)
     pol.reset(n)
     return pol, pred, gen
 
@@ -86,6 +86,45 @@ def test_reached_needs_both_arms_in_coordination_and_either_arm_otherwise():
     assert keypose_reached(q, k, np.ones(4, bool), eps=0.06).tolist() == [False, False, True, False]
     q[2, 6] = 0.06  # the gripper value counts as one of the arm's 7 joint values
     assert keypose_reached(q[2:3], k[:1], np.ones(1, bool), eps=0.06).tolist() == [False]
+
+
+def test_joint_norm_in_coordination_is_one_l2_over_both_arms():
+    k = np.zeros((2, 14))
+    q = np.zeros((2, 14))
+    q[0, 0], q[0, 7] = 0.05, 0.05  # each arm 0.05 < eps, together sqrt(2) * 0.05 = 0.071 > eps
+    q[1, 0], q[1, 7] = 0.04, 0.04  # together 0.057 < eps
+    coord = np.ones(2, bool)
+    assert keypose_reached(q, k, coord, eps=0.06).tolist() == [True, True]
+    assert keypose_reached(q, k, coord, eps=0.06, coordination_norm="joint").tolist() == [False, True]
+    assert keypose_reached(q, k, ~coord, eps=0.06, coordination_norm="joint").tolist() == [True, True]  # either arm
+
+
+def test_reach_on_action_compares_the_executed_action():
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=1, reach_on="action")
+    pol.act(obs(np.zeros((1, 14)), 0))  # executes 101 + ...: far from keypose 1 (all ones)
+    pol.act(obs(np.ones((1, 14)), 1))  # the joint state is at keypose 1, the last action is not
+    assert pred.calls == [1]
+    pol.last_action[0] = 1.0  # as if the executed action had been keypose 1
+    pol.act(obs(np.zeros((1, 14)), 2))
+    assert pred.calls == [1, 1]
+    with pytest.raises(ValueError, match="reach_on"):
+        hierarchical([0], n=1, reach_on="velocity")
+
+
+def test_repredict_each_chunk_redraws_the_unreached_keypose():
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=2, n_action_steps=4, repredict="chunk")
+    far = np.full((2, 14), -5.0)
+    for t in range(9):
+        pol.act(obs(far if t else np.zeros((2, 14)), t))
+    # the first prediction at t = 0, then a redraw before the chunks of t = 4 and t = 8; k_cur stays the start
+    assert pred.calls == [2, 2, 2] and gen.calls == [2, 2, 2]
+    assert all(np.allclose(k, 0.0) for k in pred.k_cur_seen)
+    info = pol.episode_info(0)
+    assert info["keyposes_predicted"] == 1 and info["keypose_redraws"] == 2 and info["events"][0]["first_t"] == 0
+    never, _, _ = hierarchical([0, 0, 0, 0], n=2, n_action_steps=4)
+    for t in range(9):
+        never.act(obs(far if t else np.zeros((2, 14)), t))
+    assert never.episode_info(0)["keypose_redraws"] == 0
 
 
 def _targets(n: int = 4) -> np.ndarray:

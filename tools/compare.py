@@ -118,7 +118,7 @@ def main() -> int:
         text += f"## {task}\n\n" + markdown_table(task_rows) + "\n"
         png = bar_chart(task_rows, stem.with_name(f"{stem.name}_{task}.png"), title=f"{task}: success per stage")
         text += f"![{task}]({png.name})\n\n"
-        text += "Runs: " + ", ".join(f"`{r['run']}`" for r in task_rows) + "\n\n"
+        text += "Runs: " + ", ".join(f"`{r['run']}`" for r in task_rows if "run" in r) + "\n\n"
     text += TABLE_NOTE
     md = atomic_write_text(stem.with_suffix(".md"), text)
     print(text, end="")

@@ -58,10 +58,19 @@ def main() -> int:
     modules, dirs = raw_plugins(config, args.overrides)
     cfg = load_config(config, args.overrides)
     ev = to_container(cfg.evaluate)
-    traj_ckpt = _checkpoint(args.run / "trajectory", ev["checkpoint"])
-    kp_ckpt = _checkpoint(args.run / "keypose_predictor", ev["checkpoint"]) if cfg.trajectory.keypose != "none" else None
-    load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *checkpoint_plugins(traj_ckpt),
-                                                        *(checkpoint_plugins(kp_ckpt) if kp_ckpt else [])])))
+    def trained(level: str):
+        try:
+            return _checkpoint(args.run / level, ev["checkpoint"])
+        except BikcError:
+            print(f"{level}: not trained in this run (no checkpoint); skipped")
+            return None
+
+    traj_ckpt = trained("trajectory")
+    kp_ckpt = trained("keypose_predictor") if cfg.trajectory.keypose != "none" else None
+    if traj_ckpt is None and kp_ckpt is None:
+        raise BikcError(f"{args.run} has no trained model yet (run tools/fit.py first)")
+    ckpts = [c for c in (traj_ckpt, kp_ckpt) if c is not None]
+    load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *(m for c in ckpts for m in checkpoint_plugins(c))])))
     folder = dataset_dir(cfg)
     train_keys, val_keys = split_keys(episode_keys(folder), cfg.train.val_episodes)
     chosen = val_keys if args.split == "val" else train_keys[: len(val_keys)]
@@ -85,14 +94,17 @@ def main() -> int:
             print(f"  deterministic sample  error {_fmt(d, ['l2_left', 'l2_right'])}"
                   f"   within eps {_fmt(d, ['within_eps_left', 'within_eps_right'])}   by the reach rule {d['within_eps_rule']:.3f}")
         print(f"  mode accuracy {kd['mode_accuracy']:.3f}")
-    generator = load_module(traj_ckpt, ema=ev.get("ema", True))
-    td = trajectory_diagnostics(generator, held_out, labels, str(folder), labels_name, draws=max(2, args.draws // 2), stride=args.stride)
-    report["trajectory"] = td
-    r, d = td["random"], td.get("deterministic")
-    print("trajectory generator (against the demonstrated chunks):")
-    print(f"  random chunks         action MSE {r['action_mse']:.5f}   |first action error| {r['first_action_abs']:.4f}   spread (std) {r['spread_std']:.4f}")
-    if d:
-        print(f"  deterministic chunk   action MSE {d['action_mse']:.5f}   |first action error| {d['first_action_abs']:.4f}")
+    if traj_ckpt is not None:
+        generator = load_module(traj_ckpt, ema=ev.get("ema", True))
+        td = trajectory_diagnostics(generator, held_out, labels, str(folder), labels_name, draws=max(2, args.draws // 2),
+                                    stride=args.stride)
+        report["trajectory"] = td
+        r, d = td["random"], td.get("deterministic")
+        print("trajectory generator (against the demonstrated chunks):")
+        print(f"  random chunks         action MSE {r['action_mse']:.5f}   |first action error| {r['first_action_abs']:.4f}"
+              f"   spread (std) {r['spread_std']:.4f}")
+        if d:
+            print(f"  deterministic chunk   action MSE {d['action_mse']:.5f}   |first action error| {d['first_action_abs']:.4f}")
     if labels is not None:
         eps_all = read_episodes(folder)
         lr = label_replay(list(eps_all), labels, eps, early=args.early)

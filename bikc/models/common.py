@@ -23,6 +23,20 @@ class TrainSettings:
     warmup_steps: int = 500
     max_steps: int = 100_000
     grad_clip: float | None = 1.0
+    state_noise: float = 0.0  # std of a Gaussian offset added to the normalized state while training
+
+
+def noisy_state(batch: dict[str, Any], std: float) -> dict[str, Any]:
+    """A training batch whose state (B, H_o, S) is displaced by one Gaussian offset per sample (the same
+    at every history step, so the motion between them is kept), in the normalizer's [-1, 1] units. The
+    offset is applied in :func:`encode_observation`. The targets stay: from a displaced state the demonstrated
+    absolute joint targets lead back to the demonstration, which is the correction a closed-loop policy
+    needs after its own small errors."""
+    if std <= 0:
+        return batch
+    state = batch["state"]
+    offset = torch.randn(state.shape[0], 1, state.shape[2], device=state.device) * std
+    return {**batch, "state_offset": offset}
 
 
 def cosine_with_warmup(optimizer: torch.optim.Optimizer, warmup: int, total: int) -> torch.optim.lr_scheduler.LambdaLR:
@@ -52,8 +66,12 @@ def build_head(head_node: dict[str, Any], net_node: dict[str, Any], sample_shape
 
 
 def encode_observation(encoder, normalizer, batch: dict[str, Any]) -> torch.Tensor:
-    """Encoder features of a raw batch: the state normalized with the model's own statistics, images as stored."""
-    obs = {"state": normalizer.normalize("state", batch["state"].float())}
+    """Encoder features of a raw batch: the state normalized with the model's own statistics (plus a
+    training-time ``state_offset`` in normalized units, see :func:`noisy_state`), images as stored."""
+    state = normalizer.normalize("state", batch["state"].float())
+    if "state_offset" in batch:
+        state = state + batch["state_offset"]
+    obs = {"state": state}
     if "images" in batch:
         obs["images"] = batch["images"]
     return encoder(obs)

@@ -23,6 +23,7 @@ from bikc.models.common import (
     build_encoder,
     build_head,
     encode_observation,
+    noisy_state,
 )
 
 
@@ -64,6 +65,7 @@ class KeyposePredictor(L.LightningModule):
         return self.normalizer.unnormalize("keypose", k), torch.sigmoid(self.mode_head(cond)[:, 0])
 
     def training_step(self, batch, batch_idx):
+        batch = noisy_state(batch, self.settings.state_noise)
         cond = self.condition(batch)
         x0 = self.normalizer.normalize("keypose", batch["keypose_next"].float())[:, None]  # (B, 1, 14)
         loss_k, logs = self.head.loss(x0, cond, step=self.global_step)

@@ -21,6 +21,7 @@ from bikc.models.common import (
     build_encoder,
     build_head,
     encode_observation,
+    noisy_state,
 )
 
 
@@ -61,6 +62,7 @@ class TrajectoryGenerator(L.LightningModule):
 
     # -- training ---------------------------------------------------------------------------------
     def training_step(self, batch, batch_idx):
+        batch = noisy_state(batch, self.settings.state_noise)
         x0 = self.normalizer.normalize("action", batch["action"].float())
         loss, logs = self.head.loss(x0, self.condition(batch), step=self.global_step)
         bs = x0.shape[0]

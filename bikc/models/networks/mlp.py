@@ -9,6 +9,17 @@ Two ways for the noise level and the condition to reach the network (``condition
   network whose every layer sees the noise level can do that, one that sees it once at the input
   learns it slowly.
 * ``concat``: the step embedding and the condition are concatenated with x_t at the input only.
+
+``input_gain`` adds g(t) * x_t to the output, a scalar gain learned as a function of the step embedding.
+Under the consistency parameterization f = c_skip x + c_out F(c_in x), a narrow (near-deterministic)
+target needs F = a(sigma) x0 - c_skip / (c_out c_in) * (c_in x): a term linear in the network's input
+with a gain that varies over orders of magnitude of sigma, which a plain MLP represents poorly (it
+leaves the noise that c_skip passes through in its output at intermediate noise levels).
+
+``input_gate`` multiplies x_t by sigmoid(h(t)) before the first layer, a scalar gate learned as a
+function of the step embedding. At high noise levels x_t carries no information about the sample and
+the network's output must not depend on it; closing one gate does that, where a plain MLP has to drive
+every first-layer weight on x_t to zero.
 """
 
 from __future__ import annotations
@@ -29,6 +40,8 @@ class MLPConfig:
     step_embed_dim: int = 128
     activation: str = "mish"
     conditioning: Literal["film", "concat"] = "film"
+    input_gain: bool = False
+    input_gate: bool = False
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:
@@ -70,6 +83,16 @@ class MLPDenoiser(nn.Module):
         self.step_embed = nn.Sequential(
             SinusoidalEmbedding(cfg.step_embed_dim), nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act()
         )
+        self.gain = None
+        if cfg.input_gain and in_flat == flat:
+            self.gain = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
+            nn.init.zeros_(self.gain[-1].weight)
+            nn.init.zeros_(self.gain[-1].bias)
+        self.gate = None
+        if cfg.input_gate:
+            self.gate = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
+            nn.init.zeros_(self.gate[-1].weight)
+            nn.init.constant_(self.gate[-1].bias, 2.0)  # starts open (sigmoid(2) = 0.88)
         if self.film:
             c_dim = cfg.step_embed_dim + cond_dim
             widths = [in_flat + c_dim, *cfg.hidden_dims]
@@ -86,10 +109,18 @@ class MLPDenoiser(nn.Module):
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         b = x.shape[0]
-        c = torch.cat([self.step_embed(t), cond.reshape(b, -1)], dim=-1)
-        if not self.film:
-            return self.body(torch.cat([x.reshape(b, -1), c], dim=-1)).view(b, *self.sample_shape)
-        h = torch.cat([x.reshape(b, -1), c], dim=-1)
-        for layer in self.layers:
-            h = layer(h, c)
-        return self.out(h).view(b, *self.sample_shape)
+        emb = self.step_embed(t)
+        c = torch.cat([emb, cond.reshape(b, -1)], dim=-1)
+        xin = x.reshape(b, -1)
+        if self.gate is not None:
+            xin = xin * torch.sigmoid(self.gate(emb))
+        h = torch.cat([xin, c], dim=-1)
+        if self.film:
+            for layer in self.layers:
+                h = layer(h, c)
+            out = self.out(h)
+        else:
+            out = self.body(h)
+        if self.gain is not None:
+            out = out + self.gain(emb) * x.reshape(b, -1)
+        return out.view(b, *self.sample_shape)

@@ -1,0 +1,76 @@
+"""Results in the paper's convention: cumulative stage rates, the Wilson interval, means over training
+seeds in tools/compare.py."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bikc.envs.metrics import EpisodeStages, summarize
+from bikc.results import aggregate, markdown_table, seed_mean, wilson_interval
+
+REPO = Path(__file__).resolve().parents[1]
+STAGES = ["grasp", "lift", "transfer"]
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(0, 50)
+    assert lo == 0.0 and hi == pytest.approx(0.0713, abs=1e-4)
+    lo, hi = wilson_interval(50, 50)
+    assert lo == pytest.approx(0.9287, abs=1e-4) and hi == pytest.approx(1.0)
+    lo, hi = wilson_interval(25, 50)
+    assert lo == pytest.approx(0.3664, abs=1e-4) and hi == pytest.approx(0.6336, abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def block(reached: list[list[bool]]) -> dict:
+    return summarize(STAGES, [EpisodeStages(r, [0 if x else -1 for x in r]) for r in reached])
+
+
+def test_aggregate_reports_cumulative_rates_first():
+    # 4 rollouts: all grasp, 2 lift, 1 transfers -> cumulative 1, .5, .25; conditional 1, .5, .5
+    b = block([[True, True, True], [True, True, False], [True, False, False], [True, False, False]])
+    a = aggregate([b], STAGES)
+    assert {s: a["stages"][s]["mean"] for s in STAGES} == {"grasp": 1.0, "lift": 0.5, "transfer": 0.25}
+    assert {s: a["conditional"][s]["mean"] for s in STAGES} == {"grasp": 1.0, "lift": 0.5, "transfer": 0.5}
+    assert a["successes"] == 1 and a["overall"]["mean"] == 0.25
+    assert a["overall_ci95"] == pytest.approx(list(wilson_interval(1, 4)))
+    table = markdown_table([{"method": "m", "results": {"stages": STAGES, "aggregate": a}}])
+    assert "| m | 100.0 | 50.0 | 25.0 | 25.0 | 5–70 |" in table
+
+
+def fake_run(root: Path, method: str, name: str, seed: int, transfers: int, n: int = 10) -> Path:
+    run = root / "transfer_cube" / method / name
+    run.mkdir(parents=True)
+    b = block([[True, True, i < transfers] for i in range(n)])
+    res = {"task": "transfer_cube", "stages": STAGES, "method": method, "seed": seed, "aggregate": aggregate([b], STAGES),
+           "blocks": [b], "episodes": []}
+    (run / "results.json").write_text(json.dumps(res))
+    return run
+
+
+def test_seed_mean_row(tmp_path):
+    rows = [{"method": "cp", "results": json.loads(fake_run(tmp_path, "cp", f"s{s}", s, t).joinpath("results.json").read_text()),
+             "seed": s} for s, t in ((0, 4), (1, 8))]
+    row = seed_mean(rows, "cp (mean of 2 seeds)")
+    a = row["results"]["aggregate"]
+    assert a["overall"]["mean"] == pytest.approx(0.6) and a["overall"]["std"] == pytest.approx(0.2)
+    assert a["successes"] == 12 and a["rollouts"] == 20
+    assert a["overall_ci95"] == pytest.approx(list(wilson_interval(12, 20)))
+
+
+def test_compare_adds_a_mean_over_training_seeds(tmp_path):
+    for seed, t in ((0, 5), (1, 7), (2, 9)):
+        fake_run(tmp_path, "bikc_plus", f"sweep_s{seed}", seed, t)
+    fake_run(tmp_path, "cp", "sweep_s0", 0, 3)
+    fake_run(tmp_path, "cp", "other", 5, 0)
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), *map(str, (tmp_path / "transfer_cube").iterdir()),
+                          "--run-name", "sweep_s*", "--out", str(tmp_path / "cmp")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "| bikc_plus (mean of 3 seeds) | 100.0 | 100.0 | 70.0 ± 16.3 | 70.0 ± 16.3 |" in out.stdout
+    assert "cp (mean" not in out.stdout  # one matching cp run: no mean row
+    assert (tmp_path / "cmp_transfer_cube.png").is_file()
