@@ -86,6 +86,11 @@ class KeyposePredictorSection:
     mode_hidden: int = 256  # width of the MLP mode head
     obs_horizon: int = 2  # H_o
     use_object_state: bool = False  # add the object poses to the state (low-dim configs)
+    max_steps: int | None = None  # training steps of this level (null: train.max_steps)
+
+    def __post_init__(self) -> None:
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"keypose_predictor.max_steps must be >= 1 (or null), got {self.max_steps}")
 
 
 @dataclass
@@ -101,8 +106,11 @@ class TrajectorySection:
     encoder: dict[str, Any] = _node("resnet18")
     network: dict[str, Any] = _node("unet1d")
     head: dict[str, Any] = _node("consistency")
+    max_steps: int | None = None  # training steps of this level (null: train.max_steps)
 
     def __post_init__(self) -> None:
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"trajectory.max_steps must be >= 1 (or null), got {self.max_steps}")
         if not 1 <= self.n_action_steps <= self.horizon:
             raise ValueError(f"need 1 <= n_action_steps <= horizon, got {self.n_action_steps} and {self.horizon}")
         if self.obs_horizon < 1:
@@ -150,6 +158,9 @@ class EvaluateSection:
     episodes: int = 50  # rollouts per evaluation seed block
     seeds: int = 3  # evaluation seed blocks S (paper: 3)
     seed_offset: int = 0  # block s rolls out seeds EVAL_SEED_BASE + seed_offset + s * episodes + i
+    # "evaluation": seeds from 1e9 (what results report); "tuning": seeds from 9e8, for choosing settings
+    # by closed-loop success without touching the evaluation seeds
+    seed_set: Literal["evaluation", "tuning"] = "evaluation"
     workers: int = 2  # rollout processes
     batch_size: int = 1  # envs stepped together per process (1: latency as one robot sees it)
     checkpoint: Literal["last", "best"] = "last"

@@ -148,6 +148,7 @@ def label_replay(episodes: Sequence[Episode], labels: dict, eps: float, early: i
     """
     n_sub = n_early = n_never = 0
     lags: list[int] = []
+    by_j: dict[int, list[int]] = {}
     counts: list[int] = []
     for ep in episodes:
         lab = labels.get(ep.key)
@@ -168,9 +169,11 @@ def label_replay(episodes: Sequence[Episode], labels: dict, eps: float, early: i
                 continue
             first = lo + int(hits[0])
             lags.append(first - hi)
+            by_j.setdefault(j + 1, []).append(first - hi)
             if first - lo <= early:
                 n_early += 1
     hist = {int(k): int(v) for k, v in zip(*np.unique(counts, return_counts=True), strict=True)} if counts else {}
     return {"episodes": len(counts), "substages": n_sub, "fires_early": n_early, "never_fires": n_never, "eps": eps,
             "early_steps": early, "fire_minus_keypose_step_median": float(np.median(lags)) if lags else None,
+            "fire_minus_keypose_step_by_keypose": {j: float(np.median(v)) for j, v in sorted(by_j.items())},
             "keyposes_per_episode": hist}

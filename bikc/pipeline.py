@@ -183,11 +183,12 @@ def _fit(ctx: RunContext, level: str) -> None:
     obs_spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": spec.obs_horizon, "cameras": cameras or [],
                 "image_shape": tuple(dm.meta["image_shape"])}
     settings = {k: train[k] for k in ("lr", "weight_decay", "warmup_steps", "max_steps", "grad_clip", "state_noise")}
+    settings["max_steps"] = section.get("max_steps") or train["max_steps"]
     cls, monitor = (KeyposePredictor, "val/keypose_l2") if level == "keypose_predictor" else (TrajectoryGenerator, "val/action_mse")
     model = cls(section, obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
     out = ctx.run_dir / level
     last = out / "checkpoints" / "last.ckpt"
-    trainer = make_trainer(out, max_steps=train["max_steps"], monitor=monitor, devices=train["devices"],
+    trainer = make_trainer(out, max_steps=settings["max_steps"], monitor=monitor, devices=train["devices"],
                            accelerator=train["accelerator"], grad_clip=train["grad_clip"],
                            val_every_steps=train["val_every_steps"], ema=train["ema"])
     trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.is_file() else None)

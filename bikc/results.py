@@ -70,7 +70,8 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir:
     threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
     blocks, episodes = [], []
     for b in range(int(ev["seeds"])):
-        seeds = eval_seeds(int(ev["episodes"]), offset=int(ev.get("seed_offset", 0)) + b * int(ev["episodes"]))
+        seeds = eval_seeds(int(ev["episodes"]), offset=int(ev.get("seed_offset", 0)) + b * int(ev["episodes"]),
+                           seed_set=ev.get("seed_set", "evaluation"))
         if manifest is not None:
             check_seeds_disjoint(seeds, manifest)
         spec = RolloutSpec(task=task, seeds=seeds, workers=workers, batch_size=int(ev["batch_size"]),
@@ -81,7 +82,8 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir:
         out = evaluate(policy, spec, advance=advance)
         blocks.append(out["summary"])
         episodes += [{**e, "block": b} for e in out["episodes"]]
-    out = {"task": task["name"], "stages": stages, "aggregate": aggregate(blocks, stages), "blocks": blocks, "episodes": episodes}
+    out = {"task": task["name"], "stages": stages, "aggregate": aggregate(blocks, stages), "blocks": blocks, "episodes": episodes,
+           "seed_set": ev.get("seed_set", "evaluation")}
     kp = keypose_summary(episodes)
     if kp:
         out["keyposes"] = kp
@@ -120,7 +122,8 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         a = r["results"]["aggregate"]
-        cells = [r["method"], *[_pct(a["stages"][s]) for s in stages], _pct(a["overall"]), _ci(a.get("overall_ci95")),
+        name = r["method"] + (" [tuning seeds]" if r["results"].get("seed_set") == "tuning" else "")
+        cells = [name, *[_pct(a["stages"][s]) for s in stages], _pct(a["overall"]), _ci(a.get("overall_ci95")),
                  _num(a["latency_ms"]), _num(a["duration_s"], "{:.2f}"), str(a["rollouts"]),
                  "–" if r.get("wall_minutes") is None else f"{r['wall_minutes']:.1f}"]
         lines.append("| " + " | ".join(cells) + " |")

@@ -112,13 +112,15 @@ TINY_STATE = (
 
 def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     common = ("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
-              "run.name=e2e", "data.episodes=3", "data.workers=1", *TINY_STATE)
+              "run.name=e2e", "data.episodes=3", "data.workers=1", *TINY_STATE, "keypose_predictor.max_steps=4",
+              "train.threads=1")
     out = fit(*common)
     assert out.returncode == 0, out.stderr[-3000:]
+    assert "keypose_predictor: training on the CPU with 1 torch threads" in out.stderr
     run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "e2e"
-    for level, metric in (("keypose_predictor", "val/keypose_l2"), ("trajectory", "val/action_mse")):
+    for level, metric, steps in (("keypose_predictor", "val/keypose_l2", 4), ("trajectory", "val/action_mse", 3)):
         info = json.loads((run / level / "fit.json").read_text())
-        assert info["steps"] == 3 and metric in info["metrics"]
+        assert info["steps"] == steps and metric in info["metrics"]  # a level's own max_steps wins over train's
         assert (run / level / "checkpoints" / "last.ckpt").is_file()
         assert list((run / level / "tensorboard").glob("events.out.tfevents.*"))
     res = json.loads((run / "results.json").read_text())
@@ -126,7 +128,10 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert a["rollouts"] == 2 and len(res["episodes"]) == 2 and set(a["stages"]) == {"grasp", "lift", "transfer"}
     assert 0.0 <= a["overall"]["mean"] <= 1.0 and a["latency_ms"]["mean"] > 0
     assert all(e["policy"]["keyposes_predicted"] >= 1 for e in res["episodes"])  # the hierarchical controller ran
+    assert res["keyposes"]["predicted_mean"] >= 1 and sum(res["keyposes"]["reached_histogram"].values()) == 2
     assert all(e["seed"] >= 1_000_000_000 for e in res["episodes"])  # evaluation seeds, never demo seeds
+    assert a["stages"]["grasp"]["mean"] >= a["stages"]["lift"]["mean"] >= a["stages"]["transfer"]["mean"]  # cumulative
+    assert len(a["overall_ci95"]) == 2 and a["overall_ci95"][0] <= a["overall"]["mean"] <= a["overall_ci95"][1]
     assert (run / "eval" / "videos").glob("*.mp4") and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
     md = (run / "results.md").read_text()
     assert "| bikc_plus |" in md and "overall (%)" in md and list((run / "report").glob("keyposes_*.png"))
@@ -158,11 +163,21 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     assert "stage fit_trajectory: done with this config" in out.stderr and "stage evaluate: redoing it (forced)" in out.stderr
 
-    # tools/eval.py on the run's checkpoints, and tools/compare.py over the method folder
-    out = fit("--run", str(run), "evaluate.episodes=1", "--out", str(tmp_path / "ev"), tool="eval.py")
+    # tools/eval.py on the run's checkpoints (on tuning seeds, with the controller's options), tools/diagnose.py
+    # and tools/compare.py over the method folder
+    out = fit("--run", str(run), "evaluate.episodes=1", "evaluate.seed_set=tuning", "evaluate.repredict=chunk",
+              "evaluate.reach_on=action", "evaluate.coordination_norm=joint", "--out", str(tmp_path / "ev"), tool="eval.py")
     assert out.returncode == 0, out.stderr[-3000:]
     ev = json.loads((tmp_path / "ev" / "results.json").read_text())
-    assert ev["aggregate"]["rollouts"] == 1 and "| bikc_plus |" in out.stdout
+    assert ev["aggregate"]["rollouts"] == 1 and "| bikc_plus [tuning seeds] |" in out.stdout
+    assert 900_000_000 <= ev["episodes"][0]["seed"] < 1_000_000_000 and ev["evaluate"]["repredict"] == "chunk"
+    out = fit("--run", str(run), "--draws", "2", "--stride", "50", tool="diagnose.py")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "keypose predictor (left / right arm" in out.stdout and "trajectory generator" in out.stdout
+    diag = json.loads((run / "diagnose.json").read_text())
+    assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2
+    assert diag["trajectory"]["random"]["spread_std"] > 0 and "deterministic" in diag["trajectory"]
+    assert diag["labels"]["episodes"] == 3 and diag["labels"]["substages"] > 0
     out = fit(str(run.parent), "--out", str(tmp_path / "cmp" / "table"), tool="compare.py")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "## transfer_cube" in out.stdout and "| bikc_plus |" in out.stdout

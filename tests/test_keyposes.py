@@ -128,8 +128,12 @@ def test_bimanual_gap_merges_close_keyposes_into_the_later_one():
     assert merged.steps == steps
     out = enforce_bimanual_gap(merged, q, 70)
     assert out.steps == [0, 167, 298, 399] and out.modes == [0, 0, 1, 0]
-    assert out.arm_steps == {"left": [0, 167, 298, 399], "right": [0, 167, 298, 399]}
-    np.testing.assert_array_equal(out.keyposes, q[out.steps])
+    # the left arm's stall at 155 merged into the right arm's grasp at 167: in that sub-stage the left
+    # heads for the handover (its next keypose), so only the right arm's grasp completes it
+    assert out.arm_steps == {"left": [0, 298, 399], "right": [0, 167, 298, 399]}
+    np.testing.assert_array_equal(out.keyposes[1, :7], q[298, :7])
+    np.testing.assert_array_equal(out.keyposes[1, 7:], q[167, 7:])
+    np.testing.assert_array_equal(out.keyposes[2:], q[[298, 399]])
     # clusters are anchored at their first step: no chain of events each < gap apart swallows the grasp
     assert enforce_bimanual_gap(merged, q, 50).steps == [0, 167, 296, 298, 399]
     assert enforce_bimanual_gap(merged, q, 1) is merged
@@ -138,7 +142,8 @@ def test_bimanual_gap_merges_close_keyposes_into_the_later_one():
     out = enforce_bimanual_gap(CoordinationMerge()(arms, np.zeros(T, bool), q), q, 30)
     assert out.steps == [0, 100, 150, 399]
     out = enforce_bimanual_gap(CoordinationMerge()(arms, np.zeros(T, bool), q), q, 60)
-    assert out.steps == [0, 150, 399] and out.arm_steps["left"] == [0, 150, 399]
+    assert out.steps == [0, 150, 399] and out.arm_steps["left"] == [0, 399]
+    np.testing.assert_array_equal(out.keyposes[1], np.r_[q[399, :7], q[150, 7:]])
 
 
 def test_stage1_helpers():

@@ -112,6 +112,7 @@ def main() -> int:
         print(f"labels replayed on the demonstrations' own joint states ({lr['episodes']} episodes, {lr['substages']} sub-stages):")
         print(f"  the reach rule fires within {lr['early_steps']} steps of a sub-stage's start in {lr['fires_early']}, "
               f"never in {lr['never_fires']}; median (fire step - keypose step) {lr['fire_minus_keypose_step_median']}")
+        print(f"  median (fire step - keypose step) per keypose: {lr['fire_minus_keypose_step_by_keypose']}")
         print(f"  keyposes per episode: {lr['keyposes_per_episode']}")
     out = args.json or args.run / ("diagnose.json" if args.split == "val" else "diagnose_train.json")
     out.write_text(json.dumps(report, indent=2) + "\n")

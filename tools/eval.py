@@ -122,7 +122,7 @@ def main() -> int:
     label = args.label or cfg.method
     results.update({"method": label, "run": str(args.run or ""), "checkpoint_step": policy.generator.checkpoint_step, "seed": int(cfg.seed),
                     "checkpoints": {"trajectory": str(traj), "keypose_predictor": str(kp) if kp else None},
-                    "sampling": {"trajectory": args.sampling, "keypose": args.keypose_sampling},
+                    "sampling": {"trajectory": args.sampling, "keypose": args.keypose_sampling}, "evaluate": ev,
                     "nfe": getattr(policy.generator.head, "nfe", None), "eval_seconds": time.time() - start})
     write_results(out, results)
     table = markdown_table([{"method": label, "results": results}])

@@ -35,11 +35,15 @@ log = logging.getLogger(__name__)
 
 SEED_BLOCK = 100_000  # candidate seeds per shard
 EVAL_SEED_BASE = 1_000_000_000  # evaluation seeds are EVAL_SEED_BASE + i; demo seeds stay below
+# Seeds for tuning (choosing a recipe or a setting by closed-loop success) lie below the evaluation seeds,
+# so that the reported evaluation never ran on a seed anything was chosen on.
+TUNE_SEED_BASE = 900_000_000
 
 
-def eval_seeds(n: int, offset: int = 0) -> list[int]:
-    """The evaluation seeds: disjoint from every demonstration seed by construction."""
-    return [EVAL_SEED_BASE + offset + i for i in range(n)]
+def eval_seeds(n: int, offset: int = 0, seed_set: str = "evaluation") -> list[int]:
+    """The evaluation (or tuning) seeds: disjoint from every demonstration seed by construction."""
+    base = EVAL_SEED_BASE if seed_set == "evaluation" else TUNE_SEED_BASE
+    return [base + offset + i for i in range(n)]
 
 
 def check_seeds_disjoint(eval_seed_list, manifest: dict[str, Any]) -> None:

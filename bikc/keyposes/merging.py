@@ -46,10 +46,12 @@ def _next_at_or_after(steps: list[int], t: int) -> int:
 def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: int) -> BimanualKeyposes:
     """Merge bimanual keyposes closer than ``min_gap`` steps (a cluster spans less than ``min_gap`` from
     its first step): the cluster's last step survives, since its sub-stage is complete only once all of
-    its events happened. Each arm's keypose steps inside a cluster move to the survivor, the keyposes are
-    recomputed from them (an arm without a keypose at a step heads for its next one), and the survivor is
-    in coordination mode if any keypose of its cluster was. The first and last steps always stay; steps
-    within ``min_gap`` of the start form their own clusters (the start is not a target)."""
+    its events happened, and it is in coordination mode if any keypose of its cluster was. An arm's own
+    keypose steps that merged into a later one are dropped, so in the merged sub-stage that arm heads
+    for its next keypose: were its earlier pose kept as its part of the survivor, the reach rule's
+    "either arm" would fire as soon as that arm got there, before the survivor's own event (a left arm
+    waiting near the handover point would end the right arm's grasp sub-stage). The first and last
+    steps always stay; steps within ``min_gap`` of the start form their own clusters."""
     steps = list(merged.steps)
     if min_gap <= 1 or len(steps) <= 2:
         return merged
@@ -70,7 +72,7 @@ def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: in
         cluster.append(t)
     close(cluster)  # holds the last step, which therefore survives
     kept = sorted(set(survivor.values()))
-    arm_steps = {arm: sorted({survivor[t] for t in s}) for arm, s in merged.arm_steps.items()}
+    arm_steps = {arm: [t for t in s if survivor[t] == t] for arm, s in merged.arm_steps.items()}
     keyposes = np.zeros((len(kept), qpos.shape[1]), dtype=np.float64)
     for j, t in enumerate(kept):
         for arm, sl in ARM_SLICE.items():

@@ -2,24 +2,22 @@
 
 Two ways for the noise level and the condition to reach the network (``conditioning``):
 
-* ``film`` (default): the flattened sample x_t, the step embedding and the condition are the input,
-  and every hidden layer is modulated by a per-unit scale and shift computed from the step embedding
-  and the condition (FiLM, as in the 1-D UNet). A consistency model's network has to change its behaviour over three orders of magnitude of
-  noise level (near sigma_max it must ignore x_t and output the data from the condition alone); a
-  network whose every layer sees the noise level can do that, one that sees it once at the input
-  learns it slowly.
-* ``concat``: the step embedding and the condition are concatenated with x_t at the input only.
+* ``concat`` (default): the step embedding and the condition are concatenated with the flattened x_t
+  at the input only;
+* ``film``: the same input, and every hidden layer is also modulated by a per-unit scale and shift
+  computed from the step embedding and the condition (FiLM, as in the 1-D UNet).
 
-``input_gain`` adds g(t) * x_t to the output, a scalar gain learned as a function of the step embedding.
-Under the consistency parameterization f = c_skip x + c_out F(c_in x), a narrow (near-deterministic)
-target needs F = a(sigma) x0 - c_skip / (c_out c_in) * (c_in x): a term linear in the network's input
-with a gain that varies over orders of magnitude of sigma, which a plain MLP represents poorly (it
-leaves the noise that c_skip passes through in its output at intermediate noise levels).
+Two options aimed at consistency models, whose network must behave very differently across noise
+levels (measured on the state configs: see the README's "Results on this machine"):
 
-``input_gate`` multiplies x_t by sigmoid(h(t)) before the first layer, a scalar gate learned as a
-function of the step embedding. At high noise levels x_t carries no information about the sample and
-the network's output must not depend on it; closing one gate does that, where a plain MLP has to drive
-every first-layer weight on x_t to zero.
+* ``input_gain`` adds g(t) * x_t to the output, a scalar gain learned as a function of the step
+  embedding. Under the consistency parameterization f = c_skip x + c_out F(c_in x), a narrow (near
+  deterministic) target needs F = a(sigma) x0 - c_skip / (c_out c_in) * (c_in x): a term linear in the
+  network's input whose gain varies over orders of magnitude of sigma. A plain MLP represents it poorly
+  and leaves the noise that c_skip passes through in its output at intermediate noise levels.
+* ``input_gate`` multiplies x_t by sigmoid(h(t)) before the first layer, a scalar gate learned as a
+  function of the step embedding, so that the network can stop listening to x_t where it carries no
+  information about the sample (near sigma_max) by closing one gate.
 """
 
 from __future__ import annotations
@@ -39,7 +37,7 @@ class MLPConfig:
     hidden_dims: list[int] = field(default_factory=lambda: [256, 256, 256])
     step_embed_dim: int = 128
     activation: str = "mish"
-    conditioning: Literal["film", "concat"] = "film"
+    conditioning: Literal["film", "concat"] = "concat"
     input_gain: bool = False
     input_gate: bool = False
 

@@ -1,0 +1,70 @@
+#!/usr/bin/env python
+"""Success against the reach threshold eps for one hierarchical run, from its tools/eval.py evaluations.
+
+Usage: python benchmarks/eps_curve.py RUN [--out PNG]
+Reads every <RUN>/evals/*/results.json that changed nothing but evaluate.eps (and the run's own
+results.json), and plots cumulative per-stage success against eps; prints the points as a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run", type=Path)
+    p.add_argument("--out", type=Path, help="PNG (default <run>/report/eps_curve.png)")
+    args = p.parse_args()
+    import yaml
+
+    base = yaml.safe_load((args.run / "config.yaml").read_text())["evaluate"]
+    points = {}
+    own = args.run / "results.json"
+    if own.is_file():
+        points[float(base["eps"])] = json.loads(own.read_text())
+    for path in sorted((args.run / "evals").glob("*/results.json")):
+        res = json.loads(path.read_text())
+        ev = res.get("evaluate") or {}
+        same = all(ev.get(k) == v for k, v in base.items() if k not in ("eps", "workers", "videos"))
+        if same and not any(res.get("sampling", {}).values()):
+            points[float(ev["eps"])] = res
+    if len(points) < 2:
+        raise SystemExit(f"{args.run}: fewer than two evaluations that differ only in evaluate.eps")
+    eps = sorted(points)
+    stages = points[eps[0]]["stages"]
+    print("| eps | " + " | ".join(f"{s} (%)" for s in stages) + " | 95% CI |")
+    print("|---|" + "---|" * (len(stages) + 1))
+    for e in eps:
+        a = points[e]["aggregate"]
+        ci = a.get("overall_ci95") or [0, 0]
+        print(f"| {e:g} | " + " | ".join(f"{100 * a['stages'][s]['mean']:.0f}" for s in stages) + f" | {100 * ci[0]:.0f}–{100 * ci[1]:.0f} |")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for s in stages:
+        ax.plot(eps, [100 * points[e]["aggregate"]["stages"][s]["mean"] for e in eps], marker="o", label=s)
+    lo = [100 * (points[e]["aggregate"].get("overall_ci95") or [0, 0])[0] for e in eps]
+    hi = [100 * (points[e]["aggregate"].get("overall_ci95") or [0, 0])[1] for e in eps]
+    ax.fill_between(eps, lo, hi, alpha=0.15, color="C%d" % (len(stages) - 1), label="95% CI (last stage)")
+    ax.axvline(0.06, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("eps (reach threshold, rad)")
+    ax.set_ylabel("cumulative success (%)")
+    ax.set_ylim(0, 102)
+    ax.set_title(f"{points[eps[0]].get('method', '')} on {points[eps[0]]['task']}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = args.out or args.run / "report" / "eps_curve.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
