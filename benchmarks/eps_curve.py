@@ -51,7 +51,7 @@ def main() -> int:
         ax.plot(eps, [100 * points[e]["aggregate"]["stages"][s]["mean"] for e in eps], marker="o", label=s)
     lo = [100 * (points[e]["aggregate"].get("overall_ci95") or [0, 0])[0] for e in eps]
     hi = [100 * (points[e]["aggregate"].get("overall_ci95") or [0, 0])[1] for e in eps]
-    ax.fill_between(eps, lo, hi, alpha=0.15, color="C%d" % (len(stages) - 1), label="95% CI (last stage)")
+    ax.fill_between(eps, lo, hi, alpha=0.15, color=f"C{len(stages) - 1}", label="95% CI (last stage)")
     ax.axvline(0.06, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("eps (reach threshold, rad)")
     ax.set_ylabel("cumulative success (%)")
