@@ -23,10 +23,12 @@ EPS_CURVE=${EPS_CURVE:-0.02 0.04 0.06 0.1 0.15 0.2 0.3}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 
 log() { echo "$(date +%H:%M:%S) $*"; }
-variant() {  # run task method seed label args...: one labelled tools/eval.py evaluation, once
+variant() {  # variant RUN LABEL ARGS...: one labelled tools/eval.py evaluation of RUN, once
   local run=$1 label=$2; shift 2
-  if [ -f "$run/evals/$label/results.json" ]; then return; fi
-  $PY tools/eval.py --run "$run" --label "$label" --out "$run/evals/$label" "$@" 2>&1 | grep -E "^\||error" || true
+  local out
+  out="$run/evals/$(echo "$label" | tr -cs 'A-Za-z0-9.' '_')"
+  if [ -f "$out/results.json" ]; then return; fi
+  $PY tools/eval.py --run "$run" --label "$label" --out "$out" "$@" 2>&1 | grep -E "^\||error" || true
 }
 
 for task in $TASKS; do

@@ -62,10 +62,11 @@ def test_network_contract(name, T):
 
 @pytest.mark.parametrize("variant", [{"conditioning": "film"}, {"conditioning": "concat"}, {"conditioning": "concat", "input_gain": True},
                                      {"conditioning": "film", "input_gain": True}, {"conditioning": "concat", "input_gate": True},
-                                     {"conditioning": "concat", "input_gate": True, "input_gain": True}])
+                                     {"conditioning": "concat", "input_gate": True, "input_gain": True},
+                                     {"conditioning": "concat", "keypose_skip": True}])
 def test_mlp_variants_condition_on_the_step_and_the_condition(variant):
     torch.manual_seed(0)
-    net = NETWORKS.build({"name": "mlp", "hidden_dims": [16, 16], **variant}, sample_shape=(4, 14), cond_dim=20)
+    net = NETWORKS.build({"name": "mlp", "hidden_dims": [16, 16], **variant}, sample_shape=(4, 14), cond_dim=20, keypose_dim=14)
     for p in net.parameters():  # zero-initialised FiLM and gain layers would hide the inputs' effect
         torch.nn.init.normal_(p, std=0.3)
     x, t, c = torch.randn(2, 4, 14), torch.rand(2) * 10, torch.randn(2, 20)
@@ -73,6 +74,13 @@ def test_mlp_variants_condition_on_the_step_and_the_condition(variant):
     assert out.shape == (2, 4, 14) and torch.isfinite(out).all()
     assert not torch.allclose(net(x, t + 3.0, c), out) and not torch.allclose(net(x, t, c + 1.0), out)
     assert not torch.allclose(net(x + 1.0, t, c), out)
+    if variant.get("keypose_skip"):  # the last keypose_dim condition entries reach the output through a linear path
+        c2 = c.clone()
+        c2[:, -14:] += 1.0
+        body = net(x, t, c2) - out
+        net.kp_skip.weight.data.zero_()
+        net.kp_skip.bias.data.zero_()
+        assert not torch.allclose(body, net(x, t, c2) - net(x, t, c))
 
 
 @pytest.mark.parametrize("name", ENCODERS.names())

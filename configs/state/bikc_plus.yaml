@@ -1,7 +1,9 @@
-# BiKC+ on low-dim observations, sized for a 2-core CPU (one task trains and evaluates in well under
-# 90 minutes). Same algorithm as configs/bikc_plus.yaml; deliberate differences from the paper's image
-# settings: joint state + object poses instead of the top camera (no rendering at all), small
-# MLP networks (the paper: a 1-D UNet; a 4.8 M UNet trains 16x slower here), an MLP state encoder and short training (paper: 100k steps).
+# BiKC+ on low-dim observations, sized for a 2-core CPU (about 12 minutes a task here). Same algorithm as
+# configs/bikc_plus.yaml (Algorithm 1 with the paper's random one-step sampling and eps = 0.06); deliberate
+# differences from the paper's image settings, each measured (README, "Results on this machine"): joint
+# state + object poses instead of the top camera (no rendering at all), MLP networks with a noise-level
+# input gain (the paper: a 1-D UNet, 16x slower to train here), a fixed N = 11 consistency
+# discretization, a minimum gap between bimanual keyposes, and 20000 training steps (paper: 100k).
 # Switch the task with task=insertion.
 method: bikc_plus
 seed: 0
@@ -28,6 +30,8 @@ keyposes:                # paper Sec. IV-B
     - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}
     - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
   min_gap: 10
+  bimanual_min_gap: 70   # merged keyposes closer than this merge into the later one: start / grasp / handover /
+                         # end on Transfer (the paper's structure) instead of 2-step micro sub-stages; 1 = none
   identifier: {name: sim_contact}
   merge: {name: coordination}
   principles: [1, 2, 3]
@@ -38,12 +42,18 @@ keyposes:                # paper Sec. IV-B
 
 keypose_predictor:
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
-  network: {name: mlp, hidden_dims: [256, 256, 256], step_embed_dim: 64}
-  head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, sample_sigmas: []}
+  # input_gain: a noise-level gain on x_t added to the output (bikc/models/networks/mlp.py); measured on
+  # held-out demos (tools/diagnose.py): random-sample error 0.105 / 0.150 -> 0.025 / 0.038 per arm.
+  network: {name: mlp, hidden_dims: [256, 256, 256], step_embed_dim: 64, conditioning: concat, input_gain: true}
+  # s0 = s1 = 10: a fixed discretization N = 11 instead of the paper's 10 -> 160 curriculum (a deliberate
+  # deviation, measured: the demonstrations are near-deterministic, and a chain of 10 intervals keeps the
+  # one-step samples far tighter than one of 160 at this budget; s1: 160 is the paper's).
+  head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, s0: 10, s1: 10, sample_sigmas: []}
   mode_loss_weight: 1.0
   mode_hidden: 256
   obs_horizon: 2
   use_object_state: true
+  max_steps: 20000      # the keypose predictor keeps improving to 20k steps (4-5 min here)
 
 trajectory:
   keypose: next
@@ -51,9 +61,15 @@ trajectory:
   n_action_steps: 8
   obs_horizon: 2
   use_object_state: true
+  max_steps: 20000
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
-  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64}   # 16x faster than a small UNet on CPU
-  head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, sample_sigmas: []}
+  # input_gain and 20000 steps: the generator tracks the predicted keyposes closely enough for eps = 0.06
+  # (the grasp keypose reached in 99 of 100 tuning rollouts, 54 with the plain MLP at 6000 steps)
+  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64, conditioning: concat, input_gain: true}
+  # s0 = s1 = 10: a fixed discretization N = 11 instead of the paper's 10 -> 160 curriculum (a deliberate
+  # deviation, measured: the demonstrations are near-deterministic, and a chain of 10 intervals keeps the
+  # one-step samples far tighter than one of 160 at this budget; s1: 160 is the paper's).
+  head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, s0: 10, s1: 10, sample_sigmas: []}
 
 train:
   batch_size: 64

@@ -1,5 +1,6 @@
 # CP: Consistency Policy (no keyposes), the paper's ablation; low-dim observations,
-# sized for a 2-core CPU: joint state + object poses, MLP networks, 6000 steps (see state/bikc_plus.yaml).
+# sized for a 2-core CPU: joint state + object poses, MLP networks, 6000 steps (more made its one-step
+# samples scatter more and its rollouts worse; see the README's "Results on this machine").
 method: cp
 seed: 0
 plugins: []
@@ -31,8 +32,11 @@ trajectory:
   obs_horizon: 2
   use_object_state: true
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
-  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64}
-  head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, sample_sigmas: []}
+  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64, conditioning: concat}
+  # s0 = s1 = 10: a fixed discretization N = 11 instead of the paper's 10 -> 160 curriculum (a deliberate
+  # deviation, measured: the demonstrations are near-deterministic, and a chain of 10 intervals keeps the
+  # one-step samples far tighter than one of 160 at this budget; s1: 160 is the paper's).
+  head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, s0: 10, s1: 10, sample_sigmas: []}
 
 train:
   batch_size: 64

@@ -1,5 +1,5 @@
 # DP: Diffusion Policy (DDPM, 100 training steps, DDIM-10 sampling); low-dim observations,
-# sized for a 2-core CPU: joint state + object poses, MLP networks, 6000 steps (see state/bikc_plus.yaml).
+# sized for a 2-core CPU: joint state + object poses, an MLP with a noise-level input gain, 6000 steps.
 method: dp
 seed: 0
 plugins: []
@@ -31,7 +31,9 @@ trajectory:
   obs_horizon: 2
   use_object_state: true
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
-  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64}
+  # input_gain: epsilon prediction needs a near-identity map of x_t at high noise; without it the MLP's
+  # DDIM chunks were 0.15 MSE off the demonstrations and DP never lifted the cube (0% -> 18% on tuning seeds)
+  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64, conditioning: concat, input_gain: true}
   head: {name: ddpm, num_train_steps: 100, sampler: ddim, num_inference_steps: 10}   # paper: DDIM 10 steps in sim
 
 train:

@@ -18,6 +18,12 @@ levels (measured on the state configs: see the README's "Results on this machine
 * ``input_gate`` multiplies x_t by sigmoid(h(t)) before the first layer, a scalar gate learned as a
   function of the step embedding, so that the network can stop listening to x_t where it carries no
   information about the sample (near sigma_max) by closing one gate.
+
+``keypose_skip`` (keypose-conditioned generators) adds a linear map of the raw target keypose (the last
+``keypose_dim`` entries of the condition) to the output, scaled by a learned function of the step
+embedding. A sub-stage's chunk ends by holding the keypose (the training chunks are padded with it), and
+a linear path lets the network reproduce a keypose it has not seen among the 50 demonstrations, where an
+MLP that sees the keypose only among its inputs interpolates between the training ones.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ class MLPConfig:
     conditioning: Literal["film", "concat"] = "concat"
     input_gain: bool = False
     input_gate: bool = False
+    keypose_skip: bool = False
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:
@@ -71,7 +78,8 @@ class FiLMLayer(nn.Module):
 class MLPDenoiser(nn.Module):
     """x_t (B, T, D) flattened, step t (B,), condition (B, C) -> (B, T, D)."""
 
-    def __init__(self, cfg: MLPConfig, sample_shape: tuple[int, int], cond_dim: int, in_shape=None, **_: object) -> None:
+    def __init__(self, cfg: MLPConfig, sample_shape: tuple[int, int], cond_dim: int, in_shape=None, keypose_dim: int = 0,
+                 **_: object) -> None:
         super().__init__()
         self.sample_shape = tuple(sample_shape)
         self.film = cfg.conditioning == "film"
@@ -86,6 +94,13 @@ class MLPDenoiser(nn.Module):
             self.gain = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
             nn.init.zeros_(self.gain[-1].weight)
             nn.init.zeros_(self.gain[-1].bias)
+        self.keypose_dim = int(keypose_dim) if cfg.keypose_skip else 0
+        self.kp_skip = self.kp_scale = None
+        if self.keypose_dim:
+            self.kp_skip = nn.Linear(self.keypose_dim, flat)
+            self.kp_scale = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
+            nn.init.zeros_(self.kp_scale[-1].weight)
+            nn.init.ones_(self.kp_scale[-1].bias)
         self.gate = None
         if cfg.input_gate:
             self.gate = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
@@ -121,4 +136,6 @@ class MLPDenoiser(nn.Module):
             out = self.body(h)
         if self.gain is not None:
             out = out + self.gain(emb) * x.reshape(b, -1)
+        if self.kp_skip is not None:
+            out = out + self.kp_scale(emb) * self.kp_skip(cond.reshape(b, -1)[:, -self.keypose_dim :])
         return out.view(b, *self.sample_shape)
