@@ -1,5 +1,5 @@
 # DP: Diffusion Policy (DDPM, 100 training steps, DDIM-10 sampling); low-dim observations,
-# sized for a 2-core CPU: joint state + object poses, an MLP with a noise-level input gain, 6000 steps.
+# sized for a 2-core CPU: joint state + object poses, an MLP with a noise-level input gain, 20000 steps.
 method: dp
 seed: 0
 plugins: []
@@ -30,6 +30,7 @@ trajectory:
   n_action_steps: 8
   obs_horizon: 2
   use_object_state: true
+  max_steps: 20000       # 41% transfer on tuning seeds against 18% at 6000 steps
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
   # input_gain: epsilon prediction needs a near-identity map of x_t at high noise; without it the MLP's
   # DDIM chunks were 0.15 MSE off the demonstrations and DP never lifted the cube (0% -> 18% on tuning seeds)
