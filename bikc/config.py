@@ -73,6 +73,8 @@ class DataSection:
             raise ValueError("data.episodes, data.episodes_per_shard and data.workers must be >= 1")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"data.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
+        if not self.noise >= 0:
+            raise ValueError(f"data.noise (waypoint jitter, m) must be >= 0, got {self.noise}")
 
 
 @dataclass
@@ -143,8 +145,22 @@ class TrainSection:
     state_noise: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.max_steps < 1 or self.lr <= 0:
+        if self.batch_size < 1 or self.max_steps < 1 or not self.lr > 0:
             raise ValueError("train.batch_size and train.max_steps must be >= 1 and train.lr > 0")
+        checks = [
+            (self.warmup_steps >= 0, f"train.warmup_steps must be >= 0, got {self.warmup_steps}"),
+            (self.val_every_steps is None or self.val_every_steps >= 1,
+             f"train.val_every_steps must be >= 1 (or null: once an epoch), got {self.val_every_steps}"),
+            (self.val_episodes >= 1, f"train.val_episodes must be >= 1 (validation needs held-out episodes), got {self.val_episodes}"),
+            (self.grad_clip is None or self.grad_clip >= 0, f"train.grad_clip must be >= 0 (or null: no clipping), got {self.grad_clip}"),
+            (self.weight_decay >= 0, f"train.weight_decay must be >= 0, got {self.weight_decay}"),
+            (self.num_workers >= 0, f"train.num_workers must be >= 0, got {self.num_workers}"),
+            (self.shuffle_buffer >= 1, f"train.shuffle_buffer must be >= 1, got {self.shuffle_buffer}"),
+            (self.devices >= 1, f"train.devices must be >= 1, got {self.devices}"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(msg)
         if self.state_noise < 0:
             raise ValueError(f"train.state_noise must be >= 0, got {self.state_noise}")
         if self.threads is not None and self.threads < 1:
@@ -185,6 +201,10 @@ class EvaluateSection:
             raise ValueError(f"evaluate.seed_offset must be >= 0, got {self.seed_offset}")
         if self.episodes < 1 or self.seeds < 1 or self.workers < 1 or self.batch_size < 1:
             raise ValueError("evaluate.episodes, evaluate.seeds, evaluate.workers and evaluate.batch_size must be >= 1")
+        if self.videos < 0:
+            raise ValueError(f"evaluate.videos must be >= 0, got {self.videos}")
+        if len(self.video_resolution) != 2 or min(self.video_resolution) < 8:
+            raise ValueError(f"evaluate.video_resolution must be [height, width], both >= 8, got {list(self.video_resolution)}")
         if self.eps <= 0:
             raise ValueError(f"evaluate.eps must be > 0, got {self.eps}")
         if not 0.0 < self.mode_threshold < 1.0:

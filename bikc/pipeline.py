@@ -112,22 +112,32 @@ def stage_record(ctx: RunContext) -> None:
 
 def stage_label(ctx: RunContext) -> None:
     """Label the dataset with keyposes (a sidecar); skipped when labels with these settings exist."""
-    import dataclasses
     import json
 
     from tqdm import tqdm
 
     from bikc.config import atomic_write_text
-    from bikc.data.shards import read_manifest
-    from bikc.keyposes.label import label_dataset, read_sidecar, sidecar_path, validate_section
+    from bikc.data.shards import DataError, read_manifest
+    from bikc.keyposes.label import (
+        label_dataset,
+        read_sidecar,
+        sidecar_path,
+        stored_settings,
+        validate_section,
+    )
 
     cfg = ctx.cfg
     folder = ctx.dataset or dataset_dir(cfg)
     section = validate_section(to_container(cfg.keyposes))
     path = sidecar_path(folder, section.sidecar_name())
     manifest = read_manifest(folder)
-    wanted = {"settings": dataclasses.asdict(section), "shards": [r["sha256"] for r in manifest.get("shards", [])]}
-    old = read_sidecar(folder, section.sidecar_name()) if path.is_file() and "label" not in ctx.force else {}
+    wanted = {"settings": stored_settings(section), "shards": [r["sha256"] for r in manifest.get("shards", [])]}
+    old: dict = {}
+    if path.is_file() and "label" not in ctx.force:
+        try:
+            old = read_sidecar(folder, section.sidecar_name())
+        except DataError as err:
+            log.warning("label: %s; labelling again", err)
     if old and {"settings": old.get("settings"), "shards": old.get("dataset", {}).get("shards")} == wanted:
         log.info("label: %s is up to date; skipping (--force label to redo)", path)
         summary = old["summary"]
@@ -191,7 +201,18 @@ def _fit(ctx: RunContext, level: str) -> None:
     trainer = make_trainer(out, max_steps=settings["max_steps"], monitor=monitor, devices=train["devices"],
                            accelerator=train["accelerator"], grad_clip=train["grad_clip"],
                            val_every_steps=train["val_every_steps"], ema=train["ema"])
-    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.is_file() else None)
+    resume = None
+    if last.is_file():
+        if readable(last):
+            resume = last
+        else:  # a crash while last.ckpt was written: keep the file aside, resume from the best one if it loads
+            aside = last.with_name(f"last.ckpt.unreadable-{time.strftime('%Y%m%d-%H%M%S')}")
+            last.rename(aside)
+            bests = sorted(last.parent.glob("best-*.ckpt"), key=lambda p: p.stat().st_mtime)
+            resume = next((b for b in reversed(bests) if readable(b)), None)
+            log.warning("%s: last.ckpt is unreadable (kept as %s); %s", level, aside.name,
+                        f"resuming from {resume.name}" if resume else "starting this level again")
+    trainer.fit(model, datamodule=dm, ckpt_path=str(resume) if resume else None, weights_only=True)
     if trainer.is_global_zero:
         trainer.save_checkpoint(last)  # the final weights (and EMA), whatever step the last validation ran at
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
@@ -208,19 +229,50 @@ def stage_fit_trajectory(ctx: RunContext) -> None:
     _fit(ctx, "trajectory")
 
 
-def _checkpoint(level_dir: Path, which: str) -> Path:
-    """``last.ckpt`` or the best checkpoint a fit stage recorded in its fit.json."""
+def readable(path: Path) -> bool:
+    """Whether a checkpoint file loads (weights only)."""
+    from bikc.policy.load import read_checkpoint
+
+    try:
+        read_checkpoint(path)
+    except BikcError:
+        return False
+    return True
+
+
+def find_checkpoint(level_dir: Path, which: str) -> Path:
+    """``last.ckpt`` or the best checkpoint of a fit stage (the one its fit.json names, else the
+    ``best-step=N.ckpt`` in its checkpoints folder). An unreadable ``last.ckpt`` (a crash while it was
+    written) gives way to a readable best checkpoint, with a warning."""
     import json
 
+    ckpts = level_dir / "checkpoints"
     fit = level_dir / "fit.json"
-    if which == "best" and fit.is_file():
-        best = json.loads(fit.read_text()).get("best")
-        if best and Path(best).is_file():
-            return Path(best)
-    path = level_dir / "checkpoints" / "last.ckpt"
-    if not path.is_file():
-        raise BikcError(f"no checkpoint at {path}: run the fit stages first (stages=[..., fit_trajectory, evaluate])")
-    return path
+    best = None
+    if fit.is_file():
+        try:
+            named = json.loads(fit.read_text()).get("best")
+        except json.JSONDecodeError:
+            named = None
+        if named:
+            best = Path(named) if Path(named).is_file() else ckpts / Path(named).name  # also after the run folder moved
+    if best is None or not best.is_file():
+        found = sorted(ckpts.glob("best-*.ckpt"), key=lambda p: p.stat().st_mtime) if ckpts.is_dir() else []
+        best = found[-1] if found else None
+    last = ckpts / "last.ckpt"
+    if which == "best":
+        if best is None:
+            raise BikcError(f"no best checkpoint in {ckpts} (evaluate.checkpoint=best): use evaluate.checkpoint=last")
+        return best
+    if not last.is_file():
+        raise BikcError(f"no checkpoint at {last}: run the fit stages first (stages=[..., fit_trajectory, evaluate])")
+    if not readable(last):
+        if best is not None and readable(best):
+            log.warning("%s is unreadable (truncated?); using %s instead", last, best)
+            return best
+        raise BikcError(f"{last} is unreadable (truncated?) and there is no readable best checkpoint beside it: "
+                        f"retrain this level (tools/fit.py --force {'fit_keypose' if level_dir.name == 'keypose_predictor' else 'fit_trajectory'})")
+    return last
 
 
 def run_policy(cfg: DictConfig, run_dir: Path):
@@ -228,8 +280,8 @@ def run_policy(cfg: DictConfig, run_dir: Path):
     from bikc.policy.load import build_policy
 
     ev = to_container(cfg.evaluate)
-    kp = _checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]) if cfg.trajectory.keypose != "none" else None
-    policy = build_policy(ev, _checkpoint(run_dir / "trajectory", ev["checkpoint"]), kp,
+    kp = find_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]) if cfg.trajectory.keypose != "none" else None
+    policy = build_policy(ev, find_checkpoint(run_dir / "trajectory", ev["checkpoint"]), kp,
                           n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
     return policy, policy.generator.checkpoint_step
 
@@ -358,6 +410,15 @@ def _write_stamps(run_dir: Path, stamps: dict[str, dict]) -> None:
     atomic_write_text(run_dir / "stages.json", json.dumps(stamps, indent=2) + "\n")
 
 
+def _unreadable_output(run_dir: Path, stage: str) -> Path | None:
+    """A fit stage's final checkpoint when it exists but does not load (else None)."""
+    level = {"fit_keypose": "keypose_predictor", "fit_trajectory": "trajectory"}.get(stage)
+    if level is None:
+        return None
+    last = run_dir / level / "checkpoints" / "last.ckpt"
+    return last if last.is_file() and not readable(last) else None
+
+
 def _move_aside(run_dir: Path, stage: str) -> list[str]:
     """Rename a stage's outputs to <name>.replaced-<time> (nothing is deleted)."""
     moved = []
@@ -392,9 +453,12 @@ def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:
         if key is not None and old is not None:
             finished = "finished" in old
             if old.get("key") == key and stage not in force and not upstream:
-                if finished:
+                broken = _unreadable_output(run_dir, stage) if finished else None
+                if finished and broken is None:
                     log.info("stage %s: done with this config (%s); skipping (--force %s to redo)", stage, old["finished"], stage)
                     continue
+                if broken is not None:
+                    log.warning("stage %s: finished before, but %s is unreadable (truncated?); running it again", stage, broken)
                 log.info("stage %s: resuming an interrupted run with the same config", stage)
             else:
                 reason = "forced" if stage in force else f"{', '.join(upstream)} was redone" if upstream else "its config changed"

@@ -42,11 +42,11 @@ def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_
     from bikc.data.datamodule import episode_keys, split_keys
     from bikc.data.shards import read_manifest, read_shard
     from bikc.keyposes.label import read_sidecar
-    from bikc.pipeline import _checkpoint
+    from bikc.pipeline import find_checkpoint
     from bikc.policy.base import ModelInputs
     from bikc.policy.load import load_module
 
-    predictor = load_module(_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]), ema=ev.get("ema", True))
+    predictor = load_module(find_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]), ema=ev.get("ema", True))
     inputs = ModelInputs.of(predictor)
     _, val = split_keys(episode_keys(dataset), val_episodes)
     key = val[0]

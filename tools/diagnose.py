@@ -48,7 +48,7 @@ def main() -> int:
     from bikc.diagnose import keypose_diagnostics, label_replay, trajectory_diagnostics
     from bikc.errors import BikcError
     from bikc.keyposes.label import read_sidecar, validate_section
-    from bikc.pipeline import _checkpoint, dataset_dir
+    from bikc.pipeline import dataset_dir, find_checkpoint
     from bikc.policy.load import checkpoint_plugins, load_module
     from bikc.registry import load_plugins, to_container
 
@@ -60,7 +60,7 @@ def main() -> int:
     ev = to_container(cfg.evaluate)
     def trained(level: str):
         try:
-            return _checkpoint(args.run / level, ev["checkpoint"])
+            return find_checkpoint(args.run / level, ev["checkpoint"])
         except BikcError:
             print(f"{level}: not trained in this run (no checkpoint); skipped")
             return None

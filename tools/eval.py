@@ -79,7 +79,7 @@ def main() -> int:
     from bikc.config import atomic_write_text, load_config, raw_plugins
     from bikc.data.shards import read_manifest
     from bikc.errors import BikcError
-    from bikc.pipeline import _checkpoint, dataset_dir
+    from bikc.pipeline import dataset_dir, find_checkpoint
     from bikc.policy.load import build_policy, checkpoint_plugins
     from bikc.registry import load_plugins, to_container
     from bikc.results import TABLE_NOTE, evaluate_blocks, markdown_table, write_results
@@ -93,11 +93,13 @@ def main() -> int:
     if args.run is not None:
         from omegaconf import OmegaConf
 
-        cfg_pre = OmegaConf.load(config)
+        from bikc.config import apply_overrides, read_yaml
+
+        cfg_pre = apply_overrides(read_yaml(config), ev_over)  # evaluate.checkpoint=best on the command line counts
         which = OmegaConf.select(cfg_pre, "evaluate.checkpoint", default="last")
-        traj = traj or _checkpoint(args.run / "trajectory", which)
+        traj = traj or find_checkpoint(args.run / "trajectory", which)
         if kp is None and (args.run / "keypose_predictor").is_dir():
-            kp = _checkpoint(args.run / "keypose_predictor", which)
+            kp = find_checkpoint(args.run / "keypose_predictor", which)
     if traj is None:
         raise BikcError("give --trajectory CKPT (or --run RUN_FOLDER)")
     ckpt_mods = checkpoint_plugins(traj) + (checkpoint_plugins(kp) if kp else [])
@@ -121,6 +123,7 @@ def main() -> int:
                                   advance=bar.update)
     label = args.label or cfg.method
     results.update({"method": label, "run": str(args.run or ""), "checkpoint_step": policy.generator.checkpoint_step, "seed": int(cfg.seed),
+                    "checkpoint": ev["checkpoint"],
                     "checkpoints": {"trajectory": str(traj), "keypose_predictor": str(kp) if kp else None},
                     "sampling": {"trajectory": args.sampling, "keypose": args.keypose_sampling}, "evaluate": ev,
                     "nfe": getattr(policy.generator.head, "nfe", None), "eval_seconds": time.time() - start})

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from bikc.data.shards import DataError, Episode, decode_jpeg, encode_jpeg
+from bikc.data.shards import DataError, Episode, check_finite, decode_jpeg, encode_jpeg
 
 JOINT_DIM = 14
 EOI = b"\xff\xd9"  # JPEG end-of-image marker
@@ -88,6 +88,8 @@ def read_aloha_episode(path: str | Path, cameras: Sequence[str] | None = None, j
             except OSError as err:
                 raise DataError(f"{path}: '{key}' cannot be read ({err}); the file may be truncated") from None
         T = arrays["qpos"].shape[0]
+        check_finite({key: arrays[name] for name, key in (("qpos", "observations/qpos"), ("qvel", "observations/qvel"),
+                                                          ("action", "action"))}, str(path))
         for name, arr in arrays.items():
             if arr.shape[0] != T:
                 raise DataError(f"{path}: '{name}' has {arr.shape[0]} steps but observations/qpos has {T}")

@@ -137,6 +137,14 @@ def _consumer(split_ranks: bool = True) -> tuple[int, int]:
     return rank * nw + wid, world * nw
 
 
+def _my_share(batches: int) -> int:
+    """Of the first ``batches`` batches a rank's loader served, how many came from this loader worker (a
+    DataLoader takes batches from its workers in turn)."""
+    info = get_worker_info()
+    wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
+    return max(0, (batches - wid + nw - 1) // nw)
+
+
 class EpisodeStream(IterableDataset):
     """Streams the chosen episodes from the shards, expands them into samples, shuffles in a buffer."""
 
@@ -145,6 +153,8 @@ class EpisodeStream(IterableDataset):
         self.spec, self.keys, self.labels, self.train = spec, list(keys), labels, train
         self.samples_per_epoch = samples_per_epoch  # over all consumers
         self.epoch = 0
+        self.skip_batches = 0  # on resume: batches of the first epoch already trained on (see BikcDataModule)
+        self.batch_size = 1
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -176,20 +186,24 @@ class EpisodeStream(IterableDataset):
                 yield from expand(ep)
             return
         produced = 0
+        skip, self.skip_batches = _my_share(self.skip_batches) * self.batch_size, 0  # resuming mid-epoch
         while produced < quota:
             buf: list[dict[str, Any]] = []
             for ep in self._episodes(mine):
                 for sample in expand(ep):
                     buf.append(sample)
                     if len(buf) >= self.spec.shuffle_buffer:
-                        yield buf.pop(rng.randrange(len(buf)))
+                        sample = buf.pop(rng.randrange(len(buf)))
                         produced += 1
+                        if produced > skip:
+                            yield sample
                         if produced >= quota:
                             return
             rng.shuffle(buf)
             for sample in buf:
-                yield sample
                 produced += 1
+                if produced > skip:
+                    yield sample
                 if produced >= quota:
                     return
             if not mine:
@@ -236,7 +250,8 @@ class StateBatchStream(EpisodeStream):
         self._passes += 1
         rng = np.random.default_rng([self.spec.seed, self.epoch, cid, self._passes])
         order = np.concatenate([rng.permutation(total) for _ in range(math.ceil(batches * self.batch_size / total))])
-        for b in range(batches):
+        skip, self.skip_batches = _my_share(self.skip_batches), 0  # resuming mid-epoch: the batches already trained on
+        for b in range(skip, batches):
             idx = np.sort(order[b * self.batch_size : (b + 1) * self.batch_size])
             yield {k: torch.as_tensor(v[idx]) for k, v in arrays.items()}
 
@@ -280,6 +295,17 @@ class BikcDataModule(L.LightningDataModule):
         super().__init__()
         self.spec = spec
         self.prepared = False
+        self._resume_step = 0
+
+    # Resuming at the same place in the data: a checkpoint records how many batches were trained on; a
+    # resumed run starts that epoch's stream where the interrupted run was (the streams are deterministic
+    # functions of the seed and the epoch), so it sees the same batches as an uninterrupted run.
+    def state_dict(self) -> dict[str, Any]:
+        trainer = getattr(self, "trainer", None)
+        return {"global_step": int(trainer.global_step) if trainer is not None else 0}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._resume_step = int(state.get("global_step", 0))
 
     # Lightning calls these.
     def prepare_data(self) -> None:
@@ -292,7 +318,7 @@ class BikcDataModule(L.LightningDataModule):
 
         s = self.spec
         self.train_keys, self.val_keys = split_keys(episode_keys(s.folder), s.val_episodes)
-        self.labels = read_sidecar(s.folder, s.labels)["episodes"] if s.labels else None
+        self.labels = read_sidecar(s.folder, s.labels, check_dataset=True)["episodes"] if s.labels else None
         if s.mode == "keypose" and self.labels is None:
             raise DataError("the keypose predictor needs keypose labels: set the labels sidecar name")
         self.stats, lengths, meta = self.fit_statistics()
@@ -314,6 +340,11 @@ class BikcDataModule(L.LightningDataModule):
                 lengths[ep.key] = ep.length
                 if ep.key not in train:
                     continue
+                if self.spec.use_object_state and ep.arrays["object_state"].shape[-1] == 0:
+                    raise DataError(
+                        f"episode {ep.key} of {self.spec.folder} has no object state (imported robot or ALOHA data "
+                        f"carry none), but the config asks for it: set keypose_predictor.use_object_state=false and "
+                        f"trajectory.use_object_state=false, or train on the sim task's own recording")
                 acc["state"].append(expand.state(ep))
                 acc["action"].append(ep.arrays["action"])
                 if not meta:
@@ -344,7 +375,16 @@ class BikcDataModule(L.LightningDataModule):
         world = torch.distributed.get_world_size() if torch.distributed.is_available() and torch.distributed.is_initialized() else 1
         # every rank the same number of batches: round the epoch down to whole batches per rank
         per_rank = (self.train_samples // world) // self.spec.batch_size * self.spec.batch_size
-        return self._loader(self.train_keys, True, max(per_rank, self.spec.batch_size) * world)
+        loader = self._loader(self.train_keys, True, max(per_rank, self.spec.batch_size) * world)
+        if self._resume_step:
+            per_epoch = max(per_rank, self.spec.batch_size) // self.spec.batch_size
+            stream = loader.dataset
+            stream.skip_batches = self._resume_step % per_epoch
+            stream.batch_size = self.spec.batch_size
+            if isinstance(stream, StateBatchStream):
+                stream._passes = self._resume_step // per_epoch  # the next pass is the epoch being resumed
+            self._resume_step = 0
+        return loader
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self.val_keys, False, self.val_samples)

@@ -147,6 +147,27 @@ def _record_job(args: tuple[int, float, int]) -> tuple[int, Episode | None, bool
 
 
 # -- the whole dataset --------------------------------------------------------------------------
+def remove_recording(out: Path) -> list[str]:
+    """Delete what a recording wrote in ``out`` and nothing else: the shards its manifest lists (or that
+    carry bikc's shard names), their partial files and row files, the manifest and the resume state.
+    The user's own files stay, and so do keypose sidecars (a fit relabels when they no longer match)."""
+    import re
+
+    listed: set[str] = set()
+    if (out / MANIFEST).is_file():
+        try:
+            listed = {r["name"] for r in read_manifest(out)["shards"]}
+        except DataError:
+            listed = set()
+    ours = re.compile(r"^\.?shard-\d{6}\.tar(\.partial|\.json)?$")
+    removed = []
+    for p in out.iterdir():
+        if p.is_file() and (p.name in listed or ours.match(p.name) or p.name in (MANIFEST, ".record.json")):
+            p.unlink()
+            removed.append(p.name)
+    return removed
+
+
 def check_out_dir(out: Path, overwrite: bool) -> dict[str, Any] | None:
     """Refuse a non-empty folder that is not a resumable recording of the same spec."""
     if not out.exists():
@@ -157,9 +178,7 @@ def check_out_dir(out: Path, overwrite: bool) -> dict[str, Any] | None:
     if not entries:
         return None
     if overwrite:
-        for p in entries:
-            if p.is_file() and (p.suffix in (".tar", ".json", ".partial") or p.name.endswith(".tar.partial")):
-                p.unlink()
+        remove_recording(out)
         return None
     state = out / ".record.json"
     if state.is_file():
@@ -312,8 +331,10 @@ def _collect_shard(run, index: int, needed: int, spec: RecordSpec, tick) -> tupl
         jobs = [(s, spec.noise, spec.jpeg_quality) for s in range(next_seed, next_seed + batch)]
         next_seed += batch
         for _seed, ep, ok in run(jobs):
+            if len(kept) >= needed:  # a speculative attempt of a parallel batch, not needed: not counted
+                continue
             tried += 1
-            if ok and len(kept) < needed:
+            if ok:
                 kept.append(ep)
                 tick()
     return kept, tried

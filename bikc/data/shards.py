@@ -141,11 +141,27 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def check_finite(arrays: dict[str, np.ndarray], where: str) -> None:
+    """Refuse NaN or inf in an episode's arrays, naming the array, the step and the column."""
+    for name, arr in arrays.items():
+        a = np.asarray(arr)
+        if a.dtype.kind != "f" or np.isfinite(a).all():
+            continue
+        bad = np.argwhere(~np.isfinite(a))[0]
+        step, col = int(bad[0]), (int(bad[1]) if len(bad) > 1 else None)
+        value = a[tuple(bad)]
+        raise DataError(f"{where}: '{name}' holds {value} at step {step}" + (f", column {col}" if col is not None else "")
+                        + " (NaN or inf: nothing is trained on non-finite numbers; fix or drop this episode)")
+
+
 def write_shard(path: str | Path, episodes: Sequence[Episode]) -> dict[str, Any]:
-    """Write ``episodes`` to ``path`` atomically (temporary name, then rename); return its manifest row."""
+    """Write ``episodes`` to ``path`` atomically (temporary name, then rename); return its manifest row.
+    Episodes with NaN or inf in their arrays are refused before anything is written."""
     import webdataset as wds
 
     path = Path(path)
+    for ep in episodes:
+        check_finite(ep.arrays, f"episode {ep.key}" + (f" (from {ep.meta['source_file']})" if ep.meta.get("source_file") else ""))
     tmp = path.with_name(path.name + ".partial")
     try:
         with open(tmp, "wb") as fh:
@@ -199,9 +215,14 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
             f"(rerun tools/record_demos.py with the same --out to resume)"
         )
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DataError(f"{path} is not valid JSON: {err}") from None
+    shards = manifest.get("shards") if isinstance(manifest, dict) else None
+    if not isinstance(shards, list) or not all(isinstance(r, dict) and {"name", "sha256", "keys"} <= set(r) for r in shards):
+        raise DataError(f"{path} has no valid 'shards' list (each entry needs name, sha256 and keys): not a bikc "
+                        f"manifest, or edited by hand; re-record the dataset or restore the file")
+    return manifest
 
 
 def write_manifest(folder: str | Path, manifest: dict[str, Any]) -> Path:

@@ -49,6 +49,18 @@ def load_preset(preset: str | Path | None, task: str | None, overrides: list[str
     return validate_section(to_container(node))
 
 
+def stored_settings(section: KeyposeSection) -> dict[str, Any]:
+    """The settings as written into a sidecar (and compared with it): the section, with a VLM endpoint's
+    credentials (``user:password@`` in ``base_url``) redacted."""
+    from bikc.keyposes.vlm import redact_url
+
+    out = dataclasses.asdict(section)
+    ident = out.get("identifier") or {}
+    if isinstance(ident.get("base_url"), str):
+        ident["base_url"] = redact_url(ident["base_url"])
+    return out
+
+
 def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:
     """Validate the section and its component nodes (rules, identifier, merge)."""
     from bikc.registry import validate_dataclass
@@ -140,7 +152,7 @@ def label_dataset(folder: str | Path, section: KeyposeSection, advance: Callable
     summary = summarize(labels)
     doc = {
         "format_version": SIDECAR_VERSION,
-        "settings": dataclasses.asdict(labeller.section),
+        "settings": stored_settings(labeller.section),
         "dataset": {"task": manifest.get("task"), "episodes": manifest.get("episodes"),
                     "shards": [r["sha256"] for r in manifest.get("shards", [])]},
         "summary": summary,
@@ -151,9 +163,24 @@ def label_dataset(folder: str | Path, section: KeyposeSection, advance: Callable
     return path, summary
 
 
-def read_sidecar(folder: str | Path, name: str) -> dict[str, Any]:
+def read_sidecar(folder: str | Path, name: str, check_dataset: bool = False) -> dict[str, Any]:
+    """A sidecar's contents. ``check_dataset``: also require that it labels the dataset as it is now (the
+    manifest's shard checksums), not an earlier recording in the same folder."""
     path = sidecar_path(folder, name)
     if not path.is_file():
         have = sorted(p.stem for p in path.parent.glob("*.json")) if path.parent.is_dir() else []
         raise DataError(f"no keypose labels '{name}' for {folder} (have: {have or 'none'}); run tools/label_keyposes.py")
-    return json.loads(path.read_text())
+    try:
+        doc = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DataError(f"keypose labels {path} are truncated or not JSON ({err}); relabel: tools/label_keyposes.py "
+                        f"(fit.py relabels by itself)") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), dict):
+        raise DataError(f"keypose labels {path} have no 'episodes' table; relabel with tools/label_keyposes.py")
+    if check_dataset:
+        shards = [r.get("sha256") for r in read_manifest(folder).get("shards", [])]
+        if (doc.get("dataset") or {}).get("shards") != shards:
+            raise DataError(f"keypose labels {path} were made for another recording of {folder} (the shard checksums "
+                            f"differ: the demonstrations were re-recorded after labelling); relabel with "
+                            f"tools/label_keyposes.py (fit.py relabels by itself)")
+    return doc

@@ -77,6 +77,34 @@ class VLMError(BikcError):
     """The VLM endpoint failed, or kept answering in a form that cannot be parsed."""
 
 
+def scrub(text: str, url: str) -> str:
+    """``text`` with the credentials of ``url`` (its ``user:password@``) removed wherever they appear."""
+    from urllib.parse import urlsplit
+
+    try:
+        netloc = urlsplit(url).netloc
+    except ValueError:
+        return text.replace(url, "<url>")
+    text = text.replace(url, redact_url(url))
+    if "@" in netloc:
+        text = text.replace(netloc.rsplit("@", 1)[0] + "@", "***@")
+    return text
+
+
+def redact_url(url: str) -> str:
+    """``url`` with any ``user:password@`` replaced by ``***@`` (for messages and stored settings)."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    try:
+        parts = urlsplit(url)
+    except ValueError:
+        return "<unparsable url>"
+    if "@" not in parts.netloc:
+        return url
+    host = parts.netloc.rsplit("@", 1)[1]
+    return urlunsplit(parts._replace(netloc=f"***@{host}"))
+
+
 @dataclass
 class VLMConfig:
     base_url: str = "http://127.0.0.1:8000/v1"
@@ -313,12 +341,13 @@ class VLMIdentifier:
                 if cached is not None:
                     atomic_write_text(cached, json.dumps({"episode": episode.key, "model": self.cfg.model, "answer": text}))
                 return seq
+            last_error = scrub(last_error, self.cfg.base_url)
             log.warning("vlm: episode %s attempt %d/%d: %s", episode.key, attempt + 1, self.cfg.retries + 1, last_error)
         saved = ""
         if text and cache_dir is not None:
             path = atomic_write_text(cache_dir / "failed" / f"{episode.key}-{cache_key}.txt", text)
             saved = f"; the last raw answer is saved in {path}"
         raise VLMError(
-            f"vlm: episode {episode.key}: no usable answer from {self.cfg.base_url} (model {self.cfg.model}) "
+            f"vlm: episode {episode.key}: no usable answer from {redact_url(self.cfg.base_url)} (model {self.cfg.model}) "
             f"after {self.cfg.retries + 1} attempts ({last_error}){saved}"
         )

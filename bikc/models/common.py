@@ -65,6 +65,18 @@ def build_head(head_node: dict[str, Any], net_node: dict[str, Any], sample_shape
     return entry.cls(head_cfg, net=net, sample_shape=sample_shape, cond_dim=cond_dim, total_steps=total_steps)
 
 
+def component_modules(section: dict[str, Any]) -> dict[str, str]:
+    """The module that registered each component a model section names (a plugin's module, for a
+    checkpoint to say which plugin it needs when that plugin is missing)."""
+    out = {}
+    for kind, reg in (("encoder", ENCODERS), ("network", NETWORKS), ("head", HEADS)):
+        node = section.get(kind) or {}
+        name = node.get("name") if isinstance(node, dict) else None
+        if name in reg:
+            out[f"{kind} '{name}'"] = reg.get(name).module
+    return out
+
+
 def encode_observation(encoder, normalizer, batch: dict[str, Any]) -> torch.Tensor:
     """Encoder features of a raw batch: the state normalized with the model's own statistics (plus a
     training-time ``state_offset`` in normalized units, see :func:`noisy_state`), images as stored."""

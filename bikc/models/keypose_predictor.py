@@ -22,6 +22,7 @@ from bikc.models.common import (
     adamw_with_cosine,
     build_encoder,
     build_head,
+    component_modules,
     encode_observation,
     noisy_state,
 )
@@ -38,6 +39,7 @@ class KeyposePredictor(L.LightningModule):
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
+        self.hparams["components"] = component_modules(model)  # which plugin modules a checkpoint needs
         self.settings = TrainSettings(**(train or {}))
         self.beta = float(model.get("mode_loss_weight", 1.0))
         self.encoder = build_encoder(model["encoder"], obs_spec)

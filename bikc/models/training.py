@@ -9,7 +9,90 @@ import lightning as L
 from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import TensorBoardLogger
 
+from bikc.errors import BikcError
 from bikc.models.ema import EMA
+
+
+class NonFiniteError(BikcError):
+    """Training produced a NaN or inf loss or gradient."""
+
+
+class FiniteGuard(L.Callback):
+    """Stops training at the first non-finite loss or gradient, before the optimizer applies it, naming
+    the step (and the parameter): the weights stay finite, and the checkpoints saved so far stay valid."""
+
+    def on_before_optimizer_step(self, trainer, pl_module, optimizer) -> None:
+        import torch
+
+        for name, p in pl_module.named_parameters():
+            if p.grad is not None and not torch.isfinite(p.grad).all():
+                raise NonFiniteError(
+                    f"training stopped at step {trainer.global_step}: the gradient of {name} is not finite (NaN or "
+                    f"inf; a learning rate of {_lr(trainer)} may be too high, or the data hold bad values). The "
+                    f"last finite checkpoint is kept in {_ckpt_dir(trainer)}"
+                )
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        import torch
+
+        loss = outputs.get("loss") if isinstance(outputs, dict) else outputs
+        if torch.is_tensor(loss) and not torch.isfinite(loss).all():
+            raise NonFiniteError(f"training stopped at step {trainer.global_step}: the loss is {float(loss)} "
+                                 f"(learning rate {_lr(trainer)}). The last finite checkpoint is kept in {_ckpt_dir(trainer)}")
+
+
+class RNGState(L.Callback):
+    """Saves the random states (python, numpy, torch CPU and CUDA) in every checkpoint and restores them
+    when training resumes, right before the first training batch (after any validation the restart runs),
+    so that a resumed run draws the same noise as the uninterrupted one."""
+
+    def __init__(self) -> None:
+        self._pending: dict | None = None
+
+    def state_dict(self) -> dict:
+        import random
+
+        import numpy as np
+        import torch
+
+        state = {"python": list(random.getstate()[1]), "python_pos": random.getstate()[2],
+                 "numpy": np.random.get_state()[1].tolist(), "numpy_pos": int(np.random.get_state()[2]),
+                 "numpy_gauss": [int(np.random.get_state()[3]), float(np.random.get_state()[4])],
+                 "torch": torch.get_rng_state()}
+        if torch.cuda.is_available():
+            state["cuda"] = torch.cuda.get_rng_state_all()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self._pending = state
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        if not self._pending:
+            return
+        import random
+
+        import numpy as np
+        import torch
+
+        st, self._pending = self._pending, None
+        random.setstate((3, tuple(int(x) for x in st["python"]), st["python_pos"]))
+        gauss = st.get("numpy_gauss", [0, 0.0])
+        np.random.set_state(("MT19937", np.asarray(st["numpy"], dtype=np.uint32), st["numpy_pos"], gauss[0], gauss[1]))
+        torch.set_rng_state(st["torch"])
+        if "cuda" in st and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(st["cuda"])
+
+
+def _lr(trainer) -> str:
+    try:
+        return f"{trainer.optimizers[0].param_groups[0]['lr']:.3g}"
+    except (IndexError, KeyError, AttributeError):
+        return "?"
+
+
+def _ckpt_dir(trainer) -> str:
+    cb = getattr(trainer, "checkpoint_callback", None)
+    return str(getattr(cb, "dirpath", None) or "the run's checkpoints folder")
 
 
 def make_trainer(
@@ -30,7 +113,7 @@ def make_trainer(
     max_epochs: int = -1,
 ) -> L.Trainer:
     run_dir = Path(run_dir)
-    cbs: list[L.Callback] = [*callbacks]
+    cbs: list[L.Callback] = [FiniteGuard(), RNGState(), *callbacks]
     if ema:
         cbs.append(EMA())
     cbs.append(ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best-{step}", monitor=monitor, mode=mode,

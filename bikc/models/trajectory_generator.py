@@ -20,6 +20,7 @@ from bikc.models.common import (
     adamw_with_cosine,
     build_encoder,
     build_head,
+    component_modules,
     encode_observation,
     noisy_state,
 )
@@ -36,6 +37,7 @@ class TrajectoryGenerator(L.LightningModule):
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
+        self.hparams["components"] = component_modules(model)  # which plugin modules a checkpoint needs
         self.settings = TrainSettings(**(train or {}))
         self.use_keypose = model.get("keypose", "next") != "none"
         self.horizon = int(model.get("horizon", 16))

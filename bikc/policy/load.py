@@ -22,14 +22,24 @@ def checkpoint_plugins(path: str | Path) -> list[str]:
     return list(ckpt.get("hyper_parameters", {}).get("plugins") or [])
 
 
-def _read(path: str | Path) -> dict[str, Any]:
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A checkpoint's contents, loaded with ``weights_only=True``: torch's restricted unpickler accepts
+    tensors and plain containers only (all a bikc checkpoint holds), so a crafted file cannot run code."""
     path = Path(path)
     if not path.is_file():
         raise BikcError(f"checkpoint not found: {path}")
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # a truncated or foreign file: say which one
-        raise BikcError(f"cannot read checkpoint {path}: {err}") from None
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # truncated, foreign, or holding objects other than tensors and containers
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise BikcError(f"cannot read checkpoint {path} (it is truncated, not a checkpoint, or holds objects a "
+                        f"weights-only load refuses): {first[:300]}") from None
+    if not isinstance(ckpt, dict):
+        raise BikcError(f"{path} is not a bikc checkpoint (it holds a {type(ckpt).__name__}, not a dict)")
+    return ckpt
+
+
+_read = read_checkpoint
 
 
 def load_module(path: str | Path, ema: bool = True, device: str | torch.device = "cpu") -> torch.nn.Module:
@@ -45,8 +55,26 @@ def load_module(path: str | Path, ema: bool = True, device: str | torch.device =
     names = {"keypose_predictor": KeyposePredictor, "trajectory": TrajectoryGenerator}
     kind = "keypose_predictor" if any(k.startswith("mode_head.") for k in ckpt["state_dict"]) else "trajectory"
     cls = names[kind]
-    module = cls(**{k: hp[k] for k in ("model", "obs_spec", "stats", "train", "plugins") if k in hp})
+    from bikc.errors import RegistryError
+
+    try:
+        module = cls(**{k: hp[k] for k in ("model", "obs_spec", "stats", "train", "plugins") if k in hp})
+    except RegistryError as err:
+        plugins = {k: m for k, m in (hp.get("components") or {}).items() if not m.startswith("bikc.")}
+        listed = list(hp.get("plugins") or [])
+        hint = ""
+        if plugins:
+            hint = "; this checkpoint's " + ", ".join(f"{k} came from plugin module {m}" for k, m in plugins.items())
+            hint += (" (bikc_plugins.<name> is a file <name>.py in a plugin folder: put it in plugins/ or list its folder"
+                     " under plugin_dirs)") if any(m.startswith("bikc_plugins.") for m in plugins.values()) else ""
+        if listed:
+            hint += f"; it was trained with the plugin modules {listed}"
+        raise BikcError(f"{path}: {err}{hint}") from None
     state = ckpt.get("ema_state_dict") if ema and ckpt.get("ema_state_dict") else ckpt["state_dict"]
+    bad = [k for k, v in state.items() if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise BikcError(f"{path} holds non-finite weights (NaN or inf in {len(bad)} tensors, e.g. {bad[0]}): training "
+                        f"diverged; refusing to evaluate it (retrain, e.g. with a lower train.lr)")
     module.load_state_dict(state)
     module.checkpoint_step = int(ckpt.get("global_step", 0))
     return module.to(device).eval()

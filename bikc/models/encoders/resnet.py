@@ -64,6 +64,8 @@ class ResNetEncoderConfig:
     def __post_init__(self) -> None:
         if not 0.1 <= self.crop_ratio <= 1.0:
             raise ValueError(f"crop_ratio must lie in [0.1, 1], got {self.crop_ratio}")
+        if self.width < 1 or self.feature_dim < 1:
+            raise ValueError(f"width and feature_dim must be >= 1, got {self.width} and {self.feature_dim}")
 
 
 @ENCODERS.register("resnet18", config=ResNetEncoderConfig)

@@ -15,6 +15,10 @@ class StateEncoderConfig:
     hidden_dims: list[int] = field(default_factory=lambda: [256])  # [] passes the state through
     out_dim: int = 128  # per step (ignored when hidden_dims is empty)
 
+    def __post_init__(self) -> None:
+        if any(h < 1 for h in self.hidden_dims) or self.out_dim < 1:
+            raise ValueError(f"hidden_dims and out_dim must be >= 1, got {list(self.hidden_dims)} and {self.out_dim}")
+
 
 @ENCODERS.register("state", config=StateEncoderConfig)
 class StateEncoder(Encoder):

@@ -51,6 +51,9 @@ class MLPConfig:
     def __post_init__(self) -> None:
         if not self.hidden_dims:
             raise ValueError("hidden_dims must list at least one layer width")
+        if min(self.hidden_dims) < 1 or self.step_embed_dim < 2 or self.step_embed_dim % 2:
+            raise ValueError(f"hidden_dims must be >= 1 and step_embed_dim even and >= 2, got {list(self.hidden_dims)} and "
+                             f"{self.step_embed_dim}")
         if self.activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got '{self.activation}'")
 

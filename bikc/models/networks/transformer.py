@@ -25,6 +25,10 @@ class ACTTransformerConfig:
     dropout: float = 0.1
 
     def __post_init__(self) -> None:
+        if min(self.d_model, self.nhead, self.dim_feedforward, self.n_encoder_layers, self.n_decoder_layers) < 1:
+            raise ValueError("d_model, nhead, dim_feedforward and the layer counts must be >= 1")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
         if self.d_model % self.nhead:
             raise ValueError(f"d_model ({self.d_model}) must be divisible by nhead ({self.nhead})")
 

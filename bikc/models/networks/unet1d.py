@@ -28,6 +28,8 @@ class UNet1DConfig:
     def __post_init__(self) -> None:
         if not self.down_dims:
             raise ValueError("down_dims must list at least one width")
+        if min(self.down_dims) < 1 or self.kernel_size < 1 or self.n_groups < 1 or self.step_embed_dim < 2 or self.keypose_embed_dim < 1:
+            raise ValueError("down_dims, kernel_size, n_groups, step_embed_dim and keypose_embed_dim must be positive")
         if self.kernel_size % 2 == 0:
             raise ValueError(f"kernel_size must be odd, got {self.kernel_size}")
         bad = [d for d in self.down_dims if d % self.n_groups]
