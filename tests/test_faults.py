@@ -87,10 +87,10 @@ def test_a_crafted_checkpoint_runs_nothing(tmp_path):
 
 
 def test_vlm_credentials_are_redacted_in_errors_and_stored_settings(tmp_path):
+    from bikc.data.shards import encode_jpeg
     from bikc.keyposes.identifiers import IdentifyContext
     from bikc.keyposes.rules import EpisodeSignals
     from bikc.keyposes.vlm import VLMConfig, VLMError, VLMIdentifier
-    from bikc.data.shards import encode_jpeg
 
     url = "http://alice:s3cret-pw@127.0.0.1:9/v1"  # port 9: nothing listens
     section = validate_section({"identifier": {"name": "vlm", "base_url": url}, "objects": ["cube"]})
