@@ -56,7 +56,8 @@ def main() -> int:
     ax.set_xlabel("eps (reach threshold, rad)")
     ax.set_ylabel("cumulative success (%)")
     ax.set_ylim(0, 102)
-    ax.set_title(f"{points[eps[0]].get('method', '')} on {points[eps[0]]['task']}")
+    method = yaml.safe_load((args.run / "config.yaml").read_text()).get("method", "")
+    ax.set_title(f"{method} ({args.run.name}) on {points[eps[0]]['task']}: success against eps")
     ax.legend(fontsize=8)
     fig.tight_layout()
     out = args.out or args.run / "report" / "eps_curve.png"
