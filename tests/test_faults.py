@@ -56,7 +56,7 @@ TINY = ("task.cameras=[]", "keypose_predictor.encoder={name: state, hidden_dims:
         "trajectory.encoder={name: state, hidden_dims: [16], out_dim: 8}", "keypose_predictor.network={name: mlp, hidden_dims: [16]}",
         "trajectory.network={name: mlp, hidden_dims: [16]}", "train.batch_size=8", "train.val_episodes=1", "train.num_workers=0",
         "train.warmup_steps=1", "train.accelerator=cpu", "train.threads=1", "evaluate.episodes=1", "evaluate.seeds=1",
-        "evaluate.workers=1", "evaluate.videos=0", "evaluate.device=cpu", "data.episodes=3", "keyposes.objects=[cube]")
+        "evaluate.workers=1", "evaluate.videos=0", "evaluate.device=cpu", "data.episodes=3", "data.episodes_per_shard=1", "keyposes.objects=[cube]")
 
 
 def fit_args(root: Path, name: str, *extra: str, config: str = "configs/bikc_plus.yaml") -> tuple[str, ...]:
@@ -199,12 +199,13 @@ def test_a_truncated_sidecar_counts_as_missing(demos, tmp_path):
 
 
 def test_expert_success_counts_only_attempts_that_were_needed(tmp_path):
-    out = tool("record_demos.py", "--task", "transfer_cube", "--episodes", "3", "--cameras", "none", "--out",
+    # 2 workers, 1 episode: a parallel batch launches 2 attempts, of which only the first is needed
+    out = tool("record_demos.py", "--task", "transfer_cube", "--episodes", "1", "--cameras", "none", "--out",
                str(tmp_path / "d"), "--workers", "2")
     assert out.returncode == 0, out.stderr[-2000:]
     m = read_manifest(tmp_path / "d")
-    assert m["episodes"] == 3 and m["expert_attempts"] == 3 and m["expert_success_rate"] == 1.0
-    assert "expert success 100.0% over 3 attempts" in out.stdout + out.stderr
+    assert m["episodes"] == 1 and m["expert_attempts"] == 1 and m["expert_success_rate"] == 1.0
+    assert "expert success 100.0% over 1 attempts" in out.stdout + out.stderr
 
 
 def _weights(run: Path, level: str) -> dict[str, torch.Tensor]:
@@ -253,8 +254,12 @@ def test_a_recording_killed_mid_way_resumes_to_the_same_dataset(tmp_path):
     assert not (out / "manifest.json").exists()  # nothing looks finished
     again = tool("record_demos.py", *args, "--out", str(out))
     assert again.returncode == 0, again.stderr[-2000:]
-    a, b = read_manifest(tmp_path / "a"), read_manifest(out)
-    assert [r["sha256"] for r in a["shards"]] == [r["sha256"] for r in b["shards"]]
+    assert read_manifest(out)["episodes"] == 4
+    a, b = list(read_episodes(tmp_path / "a")), list(read_episodes(out))  # the same episodes, value for value
+    assert [e.key for e in a] == [e.key for e in b]
+    for ea, eb in zip(a, b, strict=True):
+        assert ea.arrays.keys() == eb.arrays.keys()
+        assert all(np.array_equal(ea.arrays[k], eb.arrays[k]) for k in ea.arrays)
 
 
 # -- data loss -----------------------------------------------------------------------------------

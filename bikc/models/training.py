@@ -24,8 +24,11 @@ class FiniteGuard(L.Callback):
     def on_before_optimizer_step(self, trainer, pl_module, optimizer) -> None:
         import torch
 
-        for name, p in pl_module.named_parameters():
-            if p.grad is not None and not torch.isfinite(p.grad).all():
+        named = [(n, p.grad) for n, p in pl_module.named_parameters() if p.grad is not None]
+        if not named or bool(torch.stack([torch.isfinite(g).all() for _, g in named]).all()):
+            return  # one check (and one device sync) per step
+        for name, grad in named:
+            if not torch.isfinite(grad).all():
                 raise NonFiniteError(
                     f"training stopped at step {trainer.global_step}: the gradient of {name} is not finite (NaN or "
                     f"inf; a learning rate of {_lr(trainer)} may be too high, or the data hold bad values). The "
