@@ -18,7 +18,7 @@ def pick_device(name: str = "auto") -> torch.device:
 
 def checkpoint_plugins(path: str | Path) -> list[str]:
     """The plugin modules a checkpoint's components came from (load them before ``load_module``)."""
-    ckpt = _read(path)
+    ckpt = read_checkpoint(path)
     return list(ckpt.get("hyper_parameters", {}).get("plugins") or [])
 
 
@@ -39,8 +39,6 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return ckpt
 
 
-_read = read_checkpoint
-
 
 def load_module(path: str | Path, ema: bool = True, device: str | torch.device = "cpu") -> torch.nn.Module:
     """A KeyposePredictor or TrajectoryGenerator from a Lightning checkpoint, with its EMA weights when
@@ -48,7 +46,7 @@ def load_module(path: str | Path, ema: bool = True, device: str | torch.device =
     from bikc.models.keypose_predictor import KeyposePredictor
     from bikc.models.trajectory_generator import TrajectoryGenerator
 
-    ckpt = _read(path)
+    ckpt = read_checkpoint(path)
     hp = ckpt.get("hyper_parameters")
     if not hp or "model" not in hp:
         raise BikcError(f"{path} is not a bikc checkpoint (no saved model hyper-parameters)")
