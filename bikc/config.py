@@ -109,10 +109,17 @@ class TrajectorySection:
     network: dict[str, Any] = _node("unet1d")
     head: dict[str, Any] = _node("consistency")
     max_steps: int | None = None  # training steps of this level (null: train.max_steps)
+    # Where a training sample's target keypose changes. null: at the labelled keypose steps (the paper).
+    # A number eps: at the step where Algorithm 1's reach test (observed joints, per arm) with that eps
+    # would switch on the demonstration itself, so the generator is trained on the (state, next keypose)
+    # pairs the controller gives it after an early switch (beyond the paper).
+    switch_eps: float | None = None
 
     def __post_init__(self) -> None:
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"trajectory.max_steps must be >= 1 (or null), got {self.max_steps}")
+        if self.switch_eps is not None and not self.switch_eps > 0:
+            raise ValueError(f"trajectory.switch_eps must be > 0 (or null: the labelled keypose steps), got {self.switch_eps}")
         if not 1 <= self.n_action_steps <= self.horizon:
             raise ValueError(f"need 1 <= n_action_steps <= horizon, got {self.n_action_steps} and {self.horizon}")
         if self.obs_horizon < 1:

@@ -178,6 +178,7 @@ def _fit(ctx: RunContext, level: str) -> None:
         horizon=section.get("horizon", 16), use_object_state=section.get("use_object_state", False),
         val_episodes=train["val_episodes"], batch_size=train["batch_size"], num_workers=train["num_workers"],
         shuffle_buffer=train["shuffle_buffer"], seed=cfg.seed,
+        switch_eps=section.get("switch_eps") if level == "trajectory" else None,
     )
     import torch
 
@@ -383,6 +384,8 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
         parts["trajectory"].pop("n_action_steps", None)  # a deployment setting
         if cfg.trajectory.keypose == "none":
             parts.pop("keyposes")
+    if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:
+        parts["trajectory"].pop("switch_eps", None)  # the default keeps the keys of runs made before it
     for k in ("workers",):
         if isinstance(parts.get("evaluate"), dict):
             parts["evaluate"].pop(k, None)

@@ -38,6 +38,27 @@ def test_chunks_never_cross_a_substage_boundary():
     assert chunk_indices(45, 8, 50).tolist() == [45, 46, 47, 48, 49, 49, 49, 49]
 
 
+def test_reach_boundaries_move_switches_to_where_the_reach_rule_fires():
+    import numpy as np
+
+    from bikc.reach import reach_boundaries
+
+    q = np.zeros((50, 14), np.float32)
+    q[:, 0] = np.linspace(0.0, 1.0, 50)  # the left arm moves; the right one stays at 0
+    q[:, 7] = np.linspace(0.0, 2.0, 50)
+    kp = np.zeros((4, 14), np.float32)
+    kp[1, 0], kp[1, 7] = q[20, 0], 9.0  # sub-stage 1: only the left arm can reach (either arm suffices)
+    kp[2, 0], kp[2, 7] = q[40, 0], q[40, 7]  # coordination: both arms must be within eps
+    kp[3] = 5.0
+    steps = [0, 25, 45, 49]
+    out = reach_boundaries(q, steps, kp, np.array([0, 0, 1, 0]), eps=0.05)
+    assert out[0] == 0 and out[-1] == 49
+    assert 17 <= out[1] < 25 and abs(q[out[1], 0] - kp[1, 0]) < 0.05 and abs(q[out[1] - 1, 0] - kp[1, 0]) >= 0.05
+    assert out[1] < out[2] <= 45 and np.hypot(q[out[2], 0] - kp[2, 0], 0) < 0.05 and abs(q[out[2], 7] - kp[2, 7]) < 0.05
+    kp[2, 7] = 9.0  # never reached: the labelled step stays
+    assert reach_boundaries(q, steps, kp, np.array([0, 0, 1, 0]), eps=0.05)[2] == 45
+
+
 def test_split_is_by_episode_and_normalization_uses_training_data_only(shard):
     dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, val_episodes=1, batch_size=8))
     dm.setup()

@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from bikc.data.shards import DataError, Episode, decode_jpeg, read_manifest, read_shard, verify_dataset
+from bikc.reach import reach_boundaries
 
 
 @dataclass
@@ -43,6 +44,9 @@ class DataSpec:
     num_workers: int = 0
     shuffle_buffer: int = 2000
     seed: int = 0
+    # trajectory samples: None = sub-stages bounded by the labelled keypose steps (the paper); a number =
+    # bounded where Algorithm 1's reach test with this eps would switch on the demonstration itself
+    switch_eps: float | None = None
 
 
 def episode_keys(folder: str | Path) -> list[str]:
@@ -108,7 +112,10 @@ class EpisodeSamples:
                 raise DataError(f"episode {ep.key} has no keypose labels in the sidecar; relabel the dataset")
             kp = np.asarray(lab["keyposes"], dtype=np.float32)
             modes = np.asarray(lab["modes"], dtype=np.float32)
-            j_of_t, bound = substage_index(lab["steps"], T)
+            steps = lab["steps"]
+            if s.mode == "trajectory" and s.switch_eps is not None:
+                steps = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps)
+            j_of_t, bound = substage_index(steps, T)
         else:
             j_of_t, bound = np.zeros(T, dtype=np.int64), np.full(T, T)
         for t in range(T):

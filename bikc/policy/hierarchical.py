@@ -31,27 +31,11 @@ import numpy as np
 import torch
 
 from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
-
-ARM = 7  # joint values per arm in the 14-dim joint state: 6 joints + the gripper
-
+from bikc.reach import ARM, keypose_reached  # noqa: F401  - re-exported
 
 REACH_ON = ("qpos", "action")
 COORDINATION_NORMS = ("per_arm", "joint")
 REPREDICT = ("never", "chunk")
-
-
-def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,
-                    coordination_norm: str = "per_arm") -> np.ndarray:
-    """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below
-    eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps)."""
-    d_left = np.linalg.norm(qpos[:, :ARM] - keypose[:, :ARM], axis=1)
-    d_right = np.linalg.norm(qpos[:, ARM:] - keypose[:, ARM:], axis=1)
-    if coordination_norm == "joint":
-        both = np.hypot(d_left, d_right) < eps
-    else:
-        both = (d_left < eps) & (d_right < eps)
-    either = (d_left < eps) | (d_right < eps)
-    return np.where(coordination, both, either)
 
 
 class HierarchicalPolicy(PolicyBase):

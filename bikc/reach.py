@@ -1,0 +1,46 @@
+"""Algorithm 1's reach test (pure numpy), shared by the controller, the data pipeline and diagnostics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+ARM = 7  # joint values per arm in the 14-dim joint state: 6 joints + the gripper
+
+
+def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,
+                    coordination_norm: str = "per_arm") -> np.ndarray:
+    """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below
+    eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps)."""
+    d_left = np.linalg.norm(qpos[:, :ARM] - keypose[:, :ARM], axis=1)
+    d_right = np.linalg.norm(qpos[:, ARM:] - keypose[:, ARM:], axis=1)
+    if coordination_norm == "joint":
+        both = np.hypot(d_left, d_right) < eps
+    else:
+        both = (d_left < eps) & (d_right < eps)
+    either = (d_left < eps) | (d_right < eps)
+    return np.where(coordination, both, either)
+
+
+def reach_boundaries(qpos: np.ndarray, steps: Sequence[int], keyposes: np.ndarray, modes: np.ndarray,
+                     eps: float) -> list[int]:
+    """The sub-stage boundaries at which Algorithm 1 (observed joints, per arm) would switch keyposes
+    when replaying a demonstration: boundary j + 1 is the first step at or after boundary j at which
+    q_t reaches k_{j+1}, or the labelled step t_{j+1} when it does not before then. The first and the
+    last labelled steps stay; the boundaries only move earlier and stay strictly increasing."""
+    steps = [int(s) for s in steps]
+    out = [steps[0]]
+    for j in range(len(steps) - 2):  # boundaries 1 .. J-1 (the last sub-stage runs to the episode end)
+        lo, hi = out[-1], steps[j + 1]
+        if hi <= lo:
+            out.append(lo + 1)
+            continue
+        window = qpos[lo:hi]
+        fired = keypose_reached(window, np.repeat(keyposes[j + 1][None], len(window), 0),
+                                np.repeat(bool(modes[j + 1]), len(window)), eps)
+        hits = np.flatnonzero(fired)
+        out.append(max(lo + 1, lo + int(hits[0])) if hits.size else hi)
+    if len(steps) > 1:
+        out.append(max(steps[-1], out[-1] + 1))
+    return out
