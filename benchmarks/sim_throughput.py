@@ -35,9 +35,10 @@ def steps_per_second(task: str, steps: int, cameras: list[str], resolution: list
 
 def demos_per_minute(task: str, demos: int, workers: int) -> float:
     from bikc.data.record import RecordSpec, record_dataset
+    from bikc.plugins import load_builtins
 
     spec = RecordSpec(task={"name": task, "cameras": ["top"], "resolution": [240, 320]}, episodes=demos,
-                      episodes_per_shard=demos, workers=workers)
+                      episodes_per_shard=demos, workers=workers, setup=load_builtins)
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         record_dataset(spec, os.path.join(tmp, "d"))

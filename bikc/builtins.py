@@ -1,5 +1,5 @@
 """Import every built-in component so it registers itself. The tools import this (through
-``bikc.registry.load_plugins``); ``import bikc`` alone registers nothing and loads no plugin."""
+``bikc.plugins.load_plugins``); ``import bikc`` alone registers nothing and loads no plugin."""
 
 from __future__ import annotations
 

@@ -14,8 +14,6 @@ work starts. Overrides:
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from bikc.errors import BikcError, ConfigError
+from bikc.files import atomic_write_text
 from bikc.keyposes.settings import KeyposeSection
 from bikc.registry import (
     ENCODERS,
@@ -361,7 +360,9 @@ def validate_component(registry: Registry, node: Any, where: str) -> dict[str, A
 
 def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     """Validate a whole config (after overrides); return it resolved, with defaults filled in."""
-    import bikc.builtins  # noqa: F401  - built-in components register themselves on import
+    from bikc.plugins import load_builtins
+
+    load_builtins()  # the built-in components register themselves on import
     try:
         container = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
     except OmegaConfBaseException as err:
@@ -405,11 +406,13 @@ def raw_plugins(path: str | Path, overrides: Sequence[str] = ()) -> tuple[list[s
 
 def validate_fragment(path: str | Path) -> dict[str, Any]:
     """Validate a fragment file under configs/<kind>/ against the registry of that kind."""
-    import bikc.builtins  # noqa: F401
+    from bikc.plugins import load_builtins
+
+    load_builtins()
     path = Path(path)
     kind = path.parent.name
     if kind in SECTION_FRAGMENTS:
-        from bikc.keyposes.label import validate_section
+        from bikc.keyposes.settings import validate_section
 
         node = OmegaConf.to_container(read_yaml(path, "fragment file"))
         try:
@@ -425,24 +428,6 @@ def validate_fragment(path: str | Path) -> dict[str, Any]:
 
 
 # -- saving -------------------------------------------------------------------------------------
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def save_config(cfg: DictConfig, run_dir: str | Path) -> Path:
     """Save the resolved config as ``<run_dir>/config.yaml``."""
     return atomic_write_text(Path(run_dir) / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))

@@ -47,6 +47,13 @@ STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
 }
 
 
+def plugin_set(cfg: DictConfig):
+    """The plugin loading step of a config, for spawned workers."""
+    from bikc.plugins import PluginSet, plugin_dirs
+
+    return PluginSet(tuple(str(d) for d in plugin_dirs(cfg.plugin_dirs)), tuple(cfg.plugins))
+
+
 def make_run_dir(cfg: DictConfig) -> Path:
     name = cfg.run.name or time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(cfg.run.root) / cfg.task.name / cfg.method / name
@@ -78,9 +85,9 @@ def stage_record(ctx: RunContext) -> None:
     """Record scripted demonstrations (or check the given dataset); resumes and skips when complete."""
     import json
 
-    from bikc.config import atomic_write_text
     from bikc.data.record import RecordSpec, record_dataset
     from bikc.data.shards import verify_dataset
+    from bikc.files import atomic_write_text
 
     cfg = ctx.cfg
     out = dataset_dir(cfg)
@@ -98,6 +105,7 @@ def stage_record(ctx: RunContext) -> None:
             noise=cfg.data.noise,
             jpeg_quality=cfg.data.jpeg_quality,
             workers=cfg.data.workers,
+            setup=plugin_set(cfg),
         )
         with tqdm(total=spec.episodes, desc=f"record {cfg.task.name}", unit="ep") as bar:
             manifest = record_dataset(spec, out, overwrite="record" in ctx.force, advance=bar.update)
@@ -116,15 +124,10 @@ def stage_label(ctx: RunContext) -> None:
 
     from tqdm import tqdm
 
-    from bikc.config import atomic_write_text
     from bikc.data.shards import DataError, read_manifest
-    from bikc.keyposes.label import (
-        label_dataset,
-        read_sidecar,
-        sidecar_path,
-        stored_settings,
-        validate_section,
-    )
+    from bikc.data.sidecar import read_sidecar, sidecar_path
+    from bikc.files import atomic_write_text
+    from bikc.keyposes.label import label_dataset, stored_settings, validate_section
 
     cfg = ctx.cfg
     folder = ctx.dataset or dataset_dir(cfg)
@@ -158,12 +161,13 @@ def _fit(ctx: RunContext, level: str) -> None:
 
     import lightning as L
 
-    from bikc.config import atomic_write_text
     from bikc.data.datamodule import BikcDataModule, DataSpec
+    from bikc.files import atomic_write_text
     from bikc.keyposes.label import validate_section
     from bikc.models.keypose_predictor import KeyposePredictor
     from bikc.models.training import make_trainer
     from bikc.models.trajectory_generator import TrajectoryGenerator
+    from bikc.policy.load import readable
 
     cfg = ctx.cfg
     section = to_container(cfg[level])
@@ -230,55 +234,9 @@ def stage_fit_trajectory(ctx: RunContext) -> None:
     _fit(ctx, "trajectory")
 
 
-def readable(path: Path) -> bool:
-    """Whether a checkpoint file loads (weights only)."""
-    from bikc.policy.load import read_checkpoint
-
-    try:
-        read_checkpoint(path)
-    except BikcError:
-        return False
-    return True
-
-
-def find_checkpoint(level_dir: Path, which: str) -> Path:
-    """``last.ckpt`` or the best checkpoint of a fit stage (the one its fit.json names, else the
-    ``best-step=N.ckpt`` in its checkpoints folder). An unreadable ``last.ckpt`` (a crash while it was
-    written) gives way to a readable best checkpoint, with a warning."""
-    import json
-
-    ckpts = level_dir / "checkpoints"
-    fit = level_dir / "fit.json"
-    best = None
-    if fit.is_file():
-        try:
-            named = json.loads(fit.read_text()).get("best")
-        except json.JSONDecodeError:
-            named = None
-        if named:
-            best = Path(named) if Path(named).is_file() else ckpts / Path(named).name  # also after the run folder moved
-    if best is None or not best.is_file():
-        found = sorted(ckpts.glob("best-*.ckpt"), key=lambda p: p.stat().st_mtime) if ckpts.is_dir() else []
-        best = found[-1] if found else None
-    last = ckpts / "last.ckpt"
-    if which == "best":
-        if best is None:
-            raise BikcError(f"no best checkpoint in {ckpts} (evaluate.checkpoint=best): use evaluate.checkpoint=last")
-        return best
-    if not last.is_file():
-        raise BikcError(f"no checkpoint at {last}: run the fit stages first (stages=[..., fit_trajectory, evaluate])")
-    if not readable(last):
-        if best is not None and readable(best):
-            log.warning("%s is unreadable (truncated?); using %s instead", last, best)
-            return best
-        raise BikcError(f"{last} is unreadable (truncated?) and there is no readable best checkpoint beside it: "
-                        f"retrain this level (tools/fit.py --force {'fit_keypose' if level_dir.name == 'keypose_predictor' else 'fit_trajectory'})")
-    return last
-
-
 def run_policy(cfg: DictConfig, run_dir: Path):
     """The deployed policy of a run folder's checkpoints, and the trajectory generator's step."""
-    from bikc.policy.load import build_policy
+    from bikc.policy.load import build_policy, find_checkpoint
 
     ev = to_container(cfg.evaluate)
     kp = find_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]) if cfg.trajectory.keypose != "none" else None
@@ -303,7 +261,7 @@ def stage_evaluate(ctx: RunContext) -> None:
     start = time.time()
     with tqdm(total=total, desc=f"evaluate {cfg.method}", unit="rollout") as bar:
         results = evaluate_blocks(policy, to_container(cfg.task), ev, ctx.run_dir / "eval" / "videos", manifest,
-                                  plugin_dirs=list(cfg.plugin_dirs), plugins=list(cfg.plugins), advance=bar.update)
+                                  setup=plugin_set(cfg), advance=bar.update)
     results.update({"method": cfg.method, "run": str(ctx.run_dir), "checkpoint_step": step, "seed": int(cfg.seed),
                     "eval_seconds": time.time() - start})
     write_results(ctx.run_dir, results)
@@ -323,7 +281,7 @@ def stage_evaluate(ctx: RunContext) -> None:
 
 def stage_report(ctx: RunContext) -> None:
     """results.md (the paper-style table of this run) and plots of predicted against labelled keyposes."""
-    from bikc.config import atomic_write_text
+    from bikc.files import atomic_write_text
     from bikc.results import TABLE_NOTE, markdown_table, read_results
 
     cfg = ctx.cfg
@@ -408,13 +366,15 @@ def read_stamps(run_dir: Path) -> dict[str, dict]:
 def _write_stamps(run_dir: Path, stamps: dict[str, dict]) -> None:
     import json
 
-    from bikc.config import atomic_write_text
+    from bikc.files import atomic_write_text
 
     atomic_write_text(run_dir / "stages.json", json.dumps(stamps, indent=2) + "\n")
 
 
 def _unreadable_output(run_dir: Path, stage: str) -> Path | None:
     """A fit stage's final checkpoint when it exists but does not load (else None)."""
+    from bikc.policy.load import readable
+
     level = {"fit_keypose": "keypose_predictor", "fit_trajectory": "trajectory"}.get(stage)
     if level is None:
         return None

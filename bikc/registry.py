@@ -1,40 +1,31 @@
-"""Flat, typed decorator registries (one per kind of component) and plugin discovery.
+"""Flat, typed decorator registries (one per kind of component).
 
 Every entry pairs a class with a dataclass config. ``Registry.build(node, **runtime)`` validates a YAML
 node (a mapping with a ``name`` key and the component's fields) against that dataclass and constructs
 ``cls(cfg, **runtime)``. Every failure a user can cause is a :class:`~bikc.errors.BikcError` with one
 clear message.
 
-Plugins are discovered only by the tools (``load_plugins``), never by ``import bikc``:
-
-* every ``plugins/*.py`` (files starting with ``_`` skipped), loaded by path as ``bikc_plugins.<stem>``;
-* modules listed in the config (``plugins: [my_pkg.heads]``);
-* installed packages exposing the entry-point group ``bikc.plugins``.
+Filling the registries (the built-in components, plugin files, modules and entry points) is
+:mod:`bikc.plugins`' job; this module imports no component.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
-import importlib
-import importlib.metadata
-import importlib.util
 import sys
 import types
 import typing
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, TypeVar
 
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, MissingMandatoryValue, OmegaConfBaseException
 
-from bikc.errors import ConfigError, PluginError, RegistryError
+from bikc.errors import ConfigError, RegistryError
 
 T = TypeVar("T")
-ENTRY_POINT_GROUP = "bikc.plugins"
-PLUGIN_PACKAGE = "bikc_plugins"
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
@@ -211,9 +202,6 @@ class Registry:
 
         return deco
 
-    def unregister(self, name: str) -> None:
-        self._entries.pop(name, None)
-
     # -- lookup -------------------------------------------------------------------------------
     def names(self) -> list[str]:
         return sorted(self._entries)
@@ -231,7 +219,7 @@ class Registry:
         try:
             return self._entries[name]
         except (KeyError, TypeError):
-            known = ", ".join(self.names()) or "(none registered)"
+            known = ", ".join(self.names()) or "(none registered: in a new process, call bikc.plugins.load_builtins() or load_plugins() first)"
             prefix = f"{where}: " if where else ""
             raise RegistryError(
                 f"{prefix}unknown {self.kind} '{name}'{did_you_mean(str(name), self._entries)} "
@@ -296,75 +284,6 @@ REGISTRIES: dict[str, Registry] = {
     "merge_strategies": MERGE_STRATEGIES,
     "tasks": TASKS,
 }
-
-
-# -- plugin discovery -------------------------------------------------------------------------
-def load_plugin_file(path: str | Path) -> str:
-    """Import one plugin file by path as ``bikc_plugins.<stem>``; return the module name."""
-    path = Path(path).resolve()
-    modname = f"{PLUGIN_PACKAGE}.{path.stem}"
-    loaded = sys.modules.get(modname)
-    if loaded is not None and Path(getattr(loaded, "__file__", "") or "").resolve() == path:
-        return modname  # already loaded from this very file
-    if PLUGIN_PACKAGE not in sys.modules:
-        pkg = importlib.util.module_from_spec(importlib.machinery.ModuleSpec(PLUGIN_PACKAGE, None, is_package=True))
-        pkg.__path__ = []  # namespace for plugin modules; nothing is imported from it by path lookup
-        sys.modules[PLUGIN_PACKAGE] = pkg
-    spec = importlib.util.spec_from_file_location(modname, path)
-    if spec is None or spec.loader is None:
-        raise PluginError(f"plugin file {path} cannot be imported (not a Python source file?)")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[modname] = module
-    try:
-        spec.loader.exec_module(module)
-    except Exception as err:  # noqa: BLE001 - any failure inside user code is reported with its file
-        sys.modules.pop(modname, None)
-        raise PluginError(f"plugin file {path} failed to import: {type(err).__name__}: {err}") from err
-    return modname
-
-
-def load_plugins(
-    plugin_dirs: Iterable[str | Path] = ("plugins",),
-    modules: Iterable[str] = (),
-    entry_points: bool = True,
-) -> list[str]:
-    """Load every plugin source; return the names of the modules loaded, in order.
-
-    Order: ``plugin_dirs`` files (sorted, ``_*.py`` skipped), then ``modules``, then entry points of the
-    group ``bikc.plugins``. Each failure is a PluginError naming the file, module or entry point.
-    """
-    import bikc.builtins  # noqa: F401  - the built-in components register themselves on import
-
-    loaded: list[str] = []
-    for d in plugin_dirs:
-        d = Path(d)
-        if not d.is_dir():
-            continue
-        for path in sorted(d.glob("*.py")):
-            if path.name.startswith("_"):
-                continue
-            loaded.append(load_plugin_file(path))
-    for name in modules:
-        try:
-            importlib.import_module(name)
-        except Exception as err:  # noqa: BLE001
-            raise PluginError(
-                f"plugin module '{name}' (listed under 'plugins' in the config) failed to import: "
-                f"{type(err).__name__}: {err}"
-            ) from err
-        loaded.append(name)
-    if entry_points:
-        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-            try:
-                ep.load()
-            except Exception as err:  # noqa: BLE001
-                dist = getattr(getattr(ep, "dist", None), "name", "?")
-                raise PluginError(
-                    f"entry point '{ep.name} = {ep.value}' (group {ENTRY_POINT_GROUP}, package {dist}) "
-                    f"failed to load: {type(err).__name__}: {err}"
-                ) from err
-            loaded.append(ep.value.split(":")[0])
-    return loaded
 
 
 def describe(registries: Mapping[str, Registry] | None = None) -> str:

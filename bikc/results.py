@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from bikc.config import atomic_write_text
+from bikc.files import atomic_write_text
 
 
 def _mean_std(values: Sequence[float | None]) -> dict[str, float | None]:
@@ -56,8 +56,9 @@ def aggregate(blocks: Sequence[dict[str, Any]], stages: Sequence[str]) -> dict[s
 
 
 def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir: Path | None, manifest: dict | None = None,
-                    plugin_dirs: Sequence[str] = (), plugins: Sequence[str] = (), advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
-    """``ev['seeds']`` blocks of ``ev['episodes']`` rollouts on evaluation seeds (never demo seeds)."""
+                    setup: Callable[[], Any] | None = None, advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
+    """``ev['seeds']`` blocks of ``ev['episodes']`` rollouts on evaluation seeds (never demo seeds);
+    ``setup`` fills the registries of the rollout workers (a :class:`bikc.plugins.PluginSet`)."""
     import os
 
     from bikc.data.record import check_seeds_disjoint, eval_seeds
@@ -77,8 +78,7 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir:
         spec = RolloutSpec(task=task, seeds=seeds, workers=workers, batch_size=int(ev["batch_size"]),
                            video_first=int(ev["videos"]) if b == 0 and video_dir else 0,
                            video_dir=str(video_dir) if video_dir else None,
-                           video_resolution=tuple(ev["video_resolution"]), threads=threads,
-                           plugin_dirs=[str(d) for d in plugin_dirs], plugins=list(plugins))
+                           video_resolution=tuple(ev["video_resolution"]), threads=threads, setup=setup)
         out = evaluate(policy, spec, advance=advance)
         blocks.append(out["summary"])
         episodes += [{**e, "block": b} for e in out["episodes"]]

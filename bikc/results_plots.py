@@ -41,10 +41,9 @@ def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_
 
     from bikc.data.datamodule import episode_keys, split_keys
     from bikc.data.shards import read_manifest, read_shard
-    from bikc.keyposes.label import read_sidecar
-    from bikc.pipeline import find_checkpoint
+    from bikc.data.sidecar import read_sidecar
     from bikc.policy.base import ModelInputs
-    from bikc.policy.load import load_module
+    from bikc.policy.load import find_checkpoint, load_module
 
     predictor = load_module(find_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]), ema=ev.get("ema", True))
     inputs = ModelInputs.of(predictor)

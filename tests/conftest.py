@@ -14,7 +14,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def clean_registries():
     """Restore every registry and drop plugin modules after a test that registers things."""
     import bikc.builtins  # noqa: F401
-    from bikc.registry import PLUGIN_PACKAGE, REGISTRIES
+    from bikc.plugins import PLUGIN_PACKAGE
+    from bikc.registry import REGISTRIES
 
     saved = {k: dict(r._entries) for k, r in REGISTRIES.items()}
     yield REGISTRIES

@@ -18,7 +18,7 @@ RUN_CONFIGS = sorted([*(REPO / "configs").glob("*.yaml"), *(REPO / "configs" / "
 
 @pytest.mark.parametrize("path", RUN_CONFIGS, ids=lambda p: str(p.relative_to(REPO / "configs")))
 def test_every_shipped_config_validates(path):
-    from bikc.registry import load_plugins
+    from bikc.plugins import load_plugins
 
     load_plugins([REPO / "plugins"], entry_points=False)  # bikc_flow uses the flow-matching plugin
     cfg = load_config(path)
@@ -30,7 +30,8 @@ def test_every_state_config_builds_its_models(path):
     """The CPU configs build both levels (the image configs' 63 M UNets are built in the model tests)."""
     from bikc.models.keypose_predictor import KeyposePredictor
     from bikc.models.trajectory_generator import TrajectoryGenerator
-    from bikc.registry import load_plugins, to_container
+    from bikc.plugins import load_plugins
+    from bikc.registry import to_container
 
     load_plugins([REPO / "plugins"], entry_points=False)
     cfg = load_config(path)

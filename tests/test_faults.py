@@ -21,8 +21,9 @@ from bikc.data.aloha_hdf5 import import_aloha, write_aloha_episode
 from bikc.data.datamodule import BikcDataModule, DataSpec
 from bikc.data.record import RecordSpec, record_dataset
 from bikc.data.shards import DataError, Episode, read_episodes, read_manifest, write_shard
+from bikc.data.sidecar import read_sidecar
 from bikc.errors import BikcError
-from bikc.keyposes.label import label_dataset, read_sidecar, stored_settings, validate_section
+from bikc.keyposes.label import label_dataset, stored_settings, validate_section
 from bikc.policy.load import load_module
 
 REPO = Path(__file__).resolve().parents[1]

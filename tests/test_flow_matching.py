@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from bikc.registry import HEADS, load_plugins
+from bikc.plugins import load_plugins
+from bikc.registry import HEADS
 
 load_plugins(["plugins"], entry_points=False)
 

@@ -12,7 +12,8 @@ import bikc.builtins  # noqa: F401
 from bikc.config import load_config, read_yaml
 from bikc.data.record import RecordSpec, record_dataset
 from bikc.data.shards import DataError
-from bikc.keyposes.label import label_dataset, read_sidecar, validate_section
+from bikc.data.sidecar import read_sidecar
+from bikc.keyposes.label import label_dataset, validate_section
 from bikc.keyposes.score import score_identifier
 from bikc.registry import to_container
 

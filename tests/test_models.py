@@ -13,7 +13,8 @@ from bikc.models.encoders.base import ObsSpec
 from bikc.models.heads.consistency import ConsistencyConfig, ConsistencyHead, curriculum_steps, karras_sigmas
 from bikc.models.heads.cvae import kl_to_standard_normal
 from bikc.models.heads.ddpm import DDPMConfig, DDPMHead, squared_cosine_betas
-from bikc.registry import ENCODERS, HEADS, NETWORKS, load_plugins
+from bikc.plugins import load_plugins
+from bikc.registry import ENCODERS, HEADS, NETWORKS
 
 load_plugins(["plugins"], entry_points=True)  # plugins take the same contract tests
 SHAPE = (4, 3)

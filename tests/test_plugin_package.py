@@ -30,7 +30,8 @@ def test_installed_package_registers_an_encoder_selected_by_name(tmp_path):
     script = textwrap.dedent(
         """
         import torch
-        from bikc.registry import ENCODERS, load_plugins
+        from bikc.plugins import load_plugins
+        from bikc.registry import ENCODERS
         from bikc.models.trajectory_generator import TrajectoryGenerator
 
         loaded = load_plugins([], entry_points=True)

@@ -7,7 +7,8 @@ import textwrap
 import pytest
 
 from bikc.errors import PluginError
-from bikc.registry import HEADS, load_plugins
+from bikc.plugins import load_plugins
+from bikc.registry import HEADS
 
 PLUGIN = '''
 from dataclasses import dataclass

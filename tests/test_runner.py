@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from bikc.envs.runner import ExpertPolicy, RolloutSpec, evaluate
+from bikc.plugins import load_builtins
 
 TASK = {"name": "transfer_cube", "cameras": ["top"], "resolution": [32, 40]}
 
@@ -24,7 +25,7 @@ class BadShapePolicy(HoldPolicy):
 
 
 def test_expert_on_two_seeds_with_two_workers(tmp_path):
-    spec = RolloutSpec(task=TASK, seeds=[1_000_000_000, 1_000_000_001], workers=2, batch_size=2,
+    spec = RolloutSpec(task=TASK, seeds=[1_000_000_000, 1_000_000_001], workers=2, batch_size=2, setup=load_builtins,
                        video_first=1, video_dir=str(tmp_path / "videos"), video_resolution=(48, 64))
     out = evaluate(ExpertPolicy(TASK), spec)
     s = out["summary"]

@@ -18,13 +18,14 @@ def setup_logging(verbose: bool = False) -> None:
     )
 
 
-def plugin_dirs(configured: Iterable[str] = ("plugins",)) -> list[Path]:
-    """Configured plugin folders (relative to the working directory), then the repository's own."""
-    dirs: list[Path] = []
-    for d in [*map(Path, configured), REPO / "plugins"]:
-        if d.resolve() not in {x.resolve() for x in dirs}:
-            dirs.append(d)
-    return dirs
+def plugin_dirs(configured: Iterable[str] | None = None) -> list[Path]:
+    """Configured plugin folders (relative to the working directory; without a config: ``plugins/`` of the
+    working directory when there is one), then the repository's own."""
+    from bikc.plugins import plugin_dirs as dirs
+
+    if configured is None:
+        configured = ["plugins"] if Path("plugins").is_dir() else []
+    return dirs(configured)
 
 
 def run_main(main: Callable[[], int | None]) -> None:

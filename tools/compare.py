@@ -100,7 +100,7 @@ def main() -> int:
     args = p.parse_args()
     import os
 
-    from bikc.config import atomic_write_text
+    from bikc.files import atomic_write_text
     from bikc.results import TABLE_NOTE, bar_chart, markdown_table
 
     rows = find_runs(args.paths, args.evals, args.run_name)

@@ -45,12 +45,14 @@ def main() -> int:
     from bikc.config import load_config, raw_plugins
     from bikc.data.datamodule import episode_keys, split_keys
     from bikc.data.shards import read_episodes
+    from bikc.data.sidecar import read_sidecar
     from bikc.diagnose import keypose_diagnostics, label_replay, trajectory_diagnostics
     from bikc.errors import BikcError
-    from bikc.keyposes.label import read_sidecar, validate_section
-    from bikc.pipeline import dataset_dir, find_checkpoint
-    from bikc.policy.load import checkpoint_plugins, load_module
-    from bikc.registry import load_plugins, to_container
+    from bikc.keyposes.label import validate_section
+    from bikc.pipeline import dataset_dir
+    from bikc.plugins import load_plugins
+    from bikc.policy.load import checkpoint_plugins, find_checkpoint, load_module
+    from bikc.registry import to_container
 
     config = args.run / "config.yaml"
     if not config.is_file():

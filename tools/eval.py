@@ -76,12 +76,14 @@ def main() -> int:
 
     from tqdm import tqdm
 
-    from bikc.config import atomic_write_text, load_config, raw_plugins
+    from bikc.config import load_config, raw_plugins
     from bikc.data.shards import read_manifest
     from bikc.errors import BikcError
-    from bikc.pipeline import dataset_dir, find_checkpoint
-    from bikc.policy.load import build_policy, checkpoint_plugins
-    from bikc.registry import load_plugins, to_container
+    from bikc.files import atomic_write_text
+    from bikc.pipeline import dataset_dir
+    from bikc.plugins import PluginSet, load_plugins
+    from bikc.policy.load import build_policy, checkpoint_plugins, find_checkpoint
+    from bikc.registry import to_container
     from bikc.results import TABLE_NOTE, evaluate_blocks, markdown_table, write_results
 
     config = args.config or args.run / "config.yaml"
@@ -119,7 +121,7 @@ def main() -> int:
     start = time.time()
     with tqdm(total=ev["episodes"] * ev["seeds"], desc="evaluate", unit="rollout") as bar:
         results = evaluate_blocks(policy, to_container(cfg.task), ev, out / "videos", manifest,
-                                  plugin_dirs=[str(d) for d in plugin_dirs(dirs)], plugins=list(dict.fromkeys([*modules, *ckpt_mods])),
+                                  setup=PluginSet(tuple(str(d) for d in plugin_dirs(dirs)), tuple(dict.fromkeys([*modules, *ckpt_mods]))),
                                   advance=bar.update)
     label = args.label or cfg.method
     results.update({"method": label, "run": str(args.run or ""), "checkpoint_step": policy.generator.checkpoint_step, "seed": int(cfg.seed),

@@ -50,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from bikc.config import load_config, raw_plugins
     from bikc.pipeline import run_stages
-    from bikc.registry import describe, load_plugins
+    from bikc.plugins import load_plugins
+    from bikc.registry import describe
 
     if args.list:
         load_plugins(plugin_dirs())

@@ -27,7 +27,7 @@ def main() -> int:
     args = p.parse_args()
     setup_logging()
     from bikc.data.shards import read_episodes
-    from bikc.keyposes.label import read_sidecar
+    from bikc.data.sidecar import read_sidecar
     from bikc.keyposes.plot import plot_episode
 
     labels = read_sidecar(args.data, args.labels)["episodes"]

@@ -51,7 +51,9 @@ def main() -> int:
 
     from tqdm import tqdm
 
-    import bikc.builtins  # noqa: F401
+    from bikc.plugins import load_builtins
+
+    load_builtins()
     from bikc.data.record import RecordSpec, record_dataset
     from bikc.errors import ConfigError
     from bikc.registry import TASKS
@@ -61,7 +63,8 @@ def main() -> int:
     task = {"name": args.task, "cameras": args.cameras, "resolution": args.resolution, "render_quality": args.render_quality}
     TASKS.validate(task, where="--task")  # fail on a bad name or camera before spawning anything
     spec = RecordSpec(task=task, episodes=args.episodes, episodes_per_shard=args.episodes_per_shard,
-                      noise=args.noise, jpeg_quality=args.jpeg_quality, workers=args.workers)
+                      noise=args.noise, jpeg_quality=args.jpeg_quality, workers=args.workers,
+                      setup=load_builtins)
     start = time.time()
     with tqdm(total=args.episodes, desc=f"recording {args.task}", unit="ep") as bar:
         manifest = record_dataset(spec, args.out, overwrite=args.overwrite, advance=bar.update)

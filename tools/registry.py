@@ -16,7 +16,8 @@ def main() -> int:
     p.add_argument("--plugins", action="append", default=[], metavar="MODULE", help="extra plugin module to import")
     p.add_argument("--plugin-dir", action="append", default=[], metavar="DIR", help="extra plugin folder")
     args = p.parse_args()
-    from bikc.registry import describe, load_plugins
+    from bikc.plugins import load_plugins
+    from bikc.registry import describe
 
     load_plugins(plugin_dirs(["plugins", *args.plugin_dir]), args.plugins)
     print(describe(), end="")

@@ -32,7 +32,7 @@ def main() -> int:
     from bikc.data.shards import read_manifest
     from bikc.keyposes.label import load_preset
     from bikc.keyposes.score import score_identifier
-    from bikc.registry import load_plugins
+    from bikc.plugins import load_plugins
 
     load_plugins(plugin_dirs())
     manifest = read_manifest(args.data)

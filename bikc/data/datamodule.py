@@ -263,38 +263,6 @@ class StateBatchStream(EpisodeStream):
             yield {k: torch.as_tensor(v[idx]) for k, v in arrays.items()}
 
 
-class Normalizer(torch.nn.Module):
-    """Min-max normalization of named fields to [-1, 1], with statistics as buffers (saved in the model)."""
-
-    def __init__(self, stats: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None, dims: dict[str, int] | None = None) -> None:
-        super().__init__()
-        self.names: list[str] = []
-        if stats:
-            for name, (lo, hi) in stats.items():
-                self.add(name, torch.as_tensor(lo, dtype=torch.float32), torch.as_tensor(hi, dtype=torch.float32))
-        elif dims:
-            for name, d in dims.items():
-                self.add(name, torch.full((d,), -1.0), torch.full((d,), 1.0))
-
-    def add(self, name: str, lo: torch.Tensor, hi: torch.Tensor) -> None:
-        self.register_buffer(f"{name}_lo", lo.clone())
-        self.register_buffer(f"{name}_hi", hi.clone())
-        self.names.append(name)
-
-    def _range(self, name: str) -> tuple[torch.Tensor, torch.Tensor]:
-        lo, hi = getattr(self, f"{name}_lo"), getattr(self, f"{name}_hi")
-        span = (hi - lo).clamp_min(1e-4)  # constant dimensions map to 0 instead of dividing by zero
-        return lo, span
-
-    def normalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
-        lo, span = self._range(name)
-        return (x - lo) / span * 2.0 - 1.0
-
-    def unnormalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
-        lo, span = self._range(name)
-        return (x + 1.0) / 2.0 * span + lo
-
-
 class BikcDataModule(L.LightningDataModule):
     """The DataModule shared by the keypose predictor and the trajectory generator."""
 
@@ -321,7 +289,7 @@ class BikcDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if self.prepared:
             return
-        from bikc.keyposes.label import read_sidecar
+        from bikc.data.sidecar import read_sidecar
 
         s = self.spec
         self.train_keys, self.val_keys = split_keys(episode_keys(s.folder), s.val_episodes)

@@ -61,6 +61,9 @@ class RecordSpec:
     noise: float = 0.0  # std (m) of waypoint jitter for demo diversity
     jpeg_quality: int = 90
     workers: int = 1
+    # Run first in every spawned recording worker (they start with empty registries), e.g.
+    # bikc.plugins.PluginSet(dirs, modules) for a plugin task, or bikc.plugins.load_builtins.
+    setup: Callable[[], object] | None = None
 
     def shard_sizes(self) -> list[int]:
         full, rest = divmod(self.episodes, self.episodes_per_shard)
@@ -71,11 +74,12 @@ class RecordSpec:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(task_node: dict[str, Any]) -> None:
+def _worker_init(task_node: dict[str, Any], setup: Callable[[], object] | None = None) -> None:
     """Build this worker's env. A failure is kept and raised by the first job: an exception escaping a
     pool initializer would make the pool respawn workers forever instead of reporting it."""
     try:
-        import bikc.builtins  # noqa: F401  - registers the tasks in this (spawned) process
+        if setup is not None:  # registers the tasks in this (spawned) process
+            setup()
         from bikc.envs.experts import EndEffectorSim
         from bikc.registry import TASKS
 
@@ -205,8 +209,7 @@ def record_dataset(
     import dataclasses
     import json
 
-    import bikc.builtins  # noqa: F401
-    from bikc.config import atomic_write_text
+    from bikc.files import atomic_write_text
     from bikc.registry import TASKS
 
     out = Path(out)
@@ -302,9 +305,9 @@ class _pool:
         ensure_gl()  # fail here, once, and let the spawned workers inherit the chosen MUJOCO_GL
         if self.spec.workers > 1:
             ctx = mp.get_context("spawn")
-            self.pool = ctx.Pool(self.spec.workers, initializer=_worker_init, initargs=(self.spec.task,))
+            self.pool = ctx.Pool(self.spec.workers, initializer=_worker_init, initargs=(self.spec.task, self.spec.setup))
             return lambda jobs: self.pool.imap(_record_job, jobs)
-        _worker_init(self.spec.task)
+        _worker_init(self.spec.task, self.spec.setup)
         if "error" in _WORKER:
             raise _WORKER.pop("error")
         return lambda jobs: map(_record_job, jobs)

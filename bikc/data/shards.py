@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from bikc.config import atomic_write_text
 from bikc.errors import BikcError
+from bikc.files import atomic_write_text
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"

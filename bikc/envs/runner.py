@@ -56,8 +56,9 @@ class RolloutSpec:
     video_camera: str = "top"
     video_resolution: tuple[int, int] = (240, 320)
     threads: int | None = None  # torch threads per worker (None: leave torch's default)
-    plugin_dirs: list[str] | None = None  # loaded in each worker before the policy is unpickled
-    plugins: list[str] | None = None
+    # Run first in every worker, before the policy is unpickled and the envs are built: spawned processes
+    # start with empty registries (e.g. bikc.plugins.PluginSet(dirs, modules), or bikc.plugins.load_builtins).
+    setup: Callable[[], Any] | None = None
 
 
 def _stack_obs(obs_list: list[dict[str, Any]], t: np.ndarray, seeds: np.ndarray) -> dict[str, Any]:
@@ -181,11 +182,15 @@ def _worker(args: tuple[bytes, RolloutSpec, list[int]]) -> tuple[list[dict], lis
     import pickle
 
     blob, spec, seeds = args
-    import bikc.builtins  # noqa: F401  - spawned processes start empty
-    from bikc.registry import TASKS, load_plugins
+    from bikc.errors import BikcError
+    from bikc.registry import TASKS
 
-    if spec.plugin_dirs or spec.plugins:  # a policy built from plugin components unpickles only after them
-        load_plugins(spec.plugin_dirs or [], spec.plugins or [])
+    if spec.setup is not None:  # a policy built from plugin components unpickles only after them
+        spec.setup()
+    name = spec.task.get("name")
+    if name not in TASKS:
+        raise BikcError(f"task '{name}' is not registered in the rollout worker: give RolloutSpec a setup step that "
+                        f"registers it (setup=bikc.plugins.PluginSet(dirs, modules))")
     policy = pickle.loads(blob)
     if spec.threads:
         import torch

@@ -14,17 +14,16 @@ from typing import Any
 
 import numpy as np
 
-from bikc.config import atomic_write_text
 from bikc.data.shards import DataError, Episode, read_episodes, read_manifest
+from bikc.data.sidecar import SIDECAR_VERSION, read_sidecar, sidecar_path  # noqa: F401  - read_sidecar re-exported
+from bikc.files import atomic_write_text
 from bikc.keyposes.coordination import identify_coordination
 from bikc.keyposes.identifiers import IdentifyContext
 from bikc.keyposes.kinematics import ArmKinematics
 from bikc.keyposes.merging import enforce_bimanual_gap
 from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
-from bikc.keyposes.settings import KeyposeSection
+from bikc.keyposes.settings import KeyposeSection, validate_section  # noqa: F401  - re-exported
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
-
-SIDECAR_VERSION = 1
 
 
 def load_preset(preset: str | Path | None, task: str | None, overrides: list[str], repo: Path) -> KeyposeSection:
@@ -59,18 +58,6 @@ def stored_settings(section: KeyposeSection) -> dict[str, Any]:
     if isinstance(ident.get("base_url"), str):
         ident["base_url"] = redact_url(ident["base_url"])
     return out
-
-
-def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:
-    """Validate the section and its component nodes (rules, identifier, merge)."""
-    from bikc.registry import validate_dataclass
-
-    section = node if isinstance(node, KeyposeSection) else validate_dataclass(KeyposeSection, node, "keyposes", "the keyposes section")
-    for i, rule in enumerate(section.rules):
-        KEYPOSE_RULES.validate(rule, where=f"keyposes.rules[{i}]")
-    MODE_IDENTIFIERS.validate(section.identifier, where="keyposes.identifier")
-    MERGE_STRATEGIES.validate(section.merge, where="keyposes.merge")
-    return section
 
 
 class Labeller:
@@ -135,10 +122,6 @@ def summarize(labels: dict[str, dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def sidecar_path(folder: str | Path, name: str) -> Path:
-    return Path(folder) / "keyposes" / f"{name}.json"
-
-
 def label_dataset(folder: str | Path, section: KeyposeSection, advance: Callable[[int], object] | None = None) -> tuple[Path, dict]:
     """Label every episode of a dataset; write the sidecar atomically; return (path, summary)."""
     folder = Path(folder)
@@ -161,26 +144,3 @@ def label_dataset(folder: str | Path, section: KeyposeSection, advance: Callable
     path = sidecar_path(folder, labeller.section.sidecar_name())
     atomic_write_text(path, json.dumps(doc) + "\n")
     return path, summary
-
-
-def read_sidecar(folder: str | Path, name: str, check_dataset: bool = False) -> dict[str, Any]:
-    """A sidecar's contents. ``check_dataset``: also require that it labels the dataset as it is now (the
-    manifest's shard checksums), not an earlier recording in the same folder."""
-    path = sidecar_path(folder, name)
-    if not path.is_file():
-        have = sorted(p.stem for p in path.parent.glob("*.json")) if path.parent.is_dir() else []
-        raise DataError(f"no keypose labels '{name}' for {folder} (have: {have or 'none'}); run tools/label_keyposes.py")
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise DataError(f"keypose labels {path} are truncated or not JSON ({err}); relabel: tools/label_keyposes.py "
-                        f"(fit.py relabels by itself)") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), dict):
-        raise DataError(f"keypose labels {path} have no 'episodes' table; relabel with tools/label_keyposes.py")
-    if check_dataset:
-        shards = [r.get("sha256") for r in read_manifest(folder).get("shards", [])]
-        if (doc.get("dataset") or {}).get("shards") != shards:
-            raise DataError(f"keypose labels {path} were made for another recording of {folder} (the shard checksums "
-                            f"differ: the demonstrations were re-recorded after labelling); relabel with "
-                            f"tools/label_keyposes.py (fit.py relabels by itself)")
-    return doc

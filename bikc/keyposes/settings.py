@@ -40,3 +40,15 @@ class KeyposeSection:
 
     def sidecar_name(self) -> str:
         return self.name or f"{self.identifier['name']}-{self.merge['name']}"
+
+
+def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:
+    """Validate the section and its component nodes (rules, identifier, merge)."""
+    from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS, validate_dataclass
+
+    section = node if isinstance(node, KeyposeSection) else validate_dataclass(KeyposeSection, node, "keyposes", "the keyposes section")
+    for i, rule in enumerate(section.rules):
+        KEYPOSE_RULES.validate(rule, where=f"keyposes.rules[{i}]")
+    MODE_IDENTIFIERS.validate(section.identifier, where="keyposes.identifier")
+    MERGE_STRATEGIES.validate(section.merge, where="keyposes.merge")
+    return section

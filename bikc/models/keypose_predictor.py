@@ -15,7 +15,6 @@ import torch.nn.functional as F
 import torchmetrics
 from torch import nn
 
-from bikc.data.datamodule import Normalizer
 from bikc.models.common import (
     JOINTS,
     TrainSettings,
@@ -26,6 +25,7 @@ from bikc.models.common import (
     encode_observation,
     noisy_state,
 )
+from bikc.models.normalizer import Normalizer
 
 
 class KeyposePredictor(L.LightningModule):

@@ -13,7 +13,6 @@ import lightning as L
 import torch
 import torchmetrics
 
-from bikc.data.datamodule import Normalizer
 from bikc.models.common import (
     JOINTS,
     TrainSettings,
@@ -24,6 +23,7 @@ from bikc.models.common import (
     encode_observation,
     noisy_state,
 )
+from bikc.models.normalizer import Normalizer
 
 
 class TrajectoryGenerator(L.LightningModule):

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from bikc.errors import BikcError
+
+log = logging.getLogger("bikc")
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -38,6 +41,50 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise BikcError(f"{path} is not a bikc checkpoint (it holds a {type(ckpt).__name__}, not a dict)")
     return ckpt
 
+
+
+def readable(path: Path) -> bool:
+    """Whether a checkpoint file loads (weights only)."""
+    try:
+        read_checkpoint(path)
+    except BikcError:
+        return False
+    return True
+
+
+def find_checkpoint(level_dir: Path, which: str) -> Path:
+    """``last.ckpt`` or the best checkpoint of a fit stage (the one its fit.json names, else the
+    ``best-step=N.ckpt`` in its checkpoints folder). An unreadable ``last.ckpt`` (a crash while it was
+    written) gives way to a readable best checkpoint, with a warning."""
+    import json
+
+    ckpts = level_dir / "checkpoints"
+    fit = level_dir / "fit.json"
+    best = None
+    if fit.is_file():
+        try:
+            named = json.loads(fit.read_text()).get("best")
+        except json.JSONDecodeError:
+            named = None
+        if named:
+            best = Path(named) if Path(named).is_file() else ckpts / Path(named).name  # also after the run folder moved
+    if best is None or not best.is_file():
+        found = sorted(ckpts.glob("best-*.ckpt"), key=lambda p: p.stat().st_mtime) if ckpts.is_dir() else []
+        best = found[-1] if found else None
+    last = ckpts / "last.ckpt"
+    if which == "best":
+        if best is None:
+            raise BikcError(f"no best checkpoint in {ckpts} (evaluate.checkpoint=best): use evaluate.checkpoint=last")
+        return best
+    if not last.is_file():
+        raise BikcError(f"no checkpoint at {last}: run the fit stages first (stages=[..., fit_trajectory, evaluate])")
+    if not readable(last):
+        if best is not None and readable(best):
+            log.warning("%s is unreadable (truncated?); using %s instead", last, best)
+            return best
+        raise BikcError(f"{last} is unreadable (truncated?) and there is no readable best checkpoint beside it: "
+                        f"retrain this level (tools/fit.py --force {'fit_keypose' if level_dir.name == 'keypose_predictor' else 'fit_trajectory'})")
+    return last
 
 
 def load_module(path: str | Path, ema: bool = True, device: str | torch.device = "cpu") -> torch.nn.Module:
