@@ -250,6 +250,28 @@ class BikcConfig:
             raise ValueError("keyposes is null but the config labels or uses keyposes; give it a keyposes section")
 
 
+# The sections of the whole config that are validated dataclasses: ``section(cfg, name)`` gives them.
+SECTIONS: dict[str, type] = {
+    "run": RunSection,
+    "data": DataSection,
+    "keyposes": KeyposeSection,
+    "keypose_predictor": KeyposePredictorSection,
+    "trajectory": TrajectorySection,
+    "train": TrainSection,
+    "evaluate": EvaluateSection,
+}
+
+
+def section(cfg: DictConfig | dict, name: str) -> Any:
+    """One section of a validated config as its dataclass (every field present, checked again), the
+    value code reads settings from instead of ``.get(key, default)`` on a dict."""
+    node = cfg[name]
+    if node is None:
+        raise ConfigError(f"the config has no {name} section (it is null)")
+    container = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+    return validate_dataclass(SECTIONS[name], container, name, f"the {name} section")
+
+
 # Component nodes inside the whole config, and the registry each one is validated against.
 COMPONENTS: tuple[tuple[str, Registry], ...] = (
     ("task", TASKS),

@@ -25,7 +25,8 @@ import torch
 from bikc.data.datamodule import DataSpec, EpisodeSamples
 from bikc.data.shards import Episode
 from bikc.policy.base import ModelInputs
-from bikc.policy.hierarchical import ARM, keypose_reached
+from bikc.reach import keypose_reached
+from bikc.robot import ARM
 
 
 def _spec_for(module: torch.nn.Module, mode: str, folder: str, labels: str | None) -> DataSpec:

@@ -17,7 +17,3 @@ class RegistryError(BikcError):
 
 class PluginError(BikcError):
     """A plugin file, module or entry point failed to load."""
-
-
-class NotImplementedStageError(BikcError):
-    """A stage named in the config has not been built yet."""

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig
 
@@ -175,7 +176,10 @@ def _fit(ctx: RunContext, level: str) -> None:
     folder = ctx.dataset or dataset_dir(cfg)
     labels = validate_section(to_container(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
     keyposes = level == "keypose_predictor" or section.get("keypose", "next") != "none"
-    cameras = list(cfg.task.cameras) if section["encoder"]["name"] != "state" else None
+    from bikc.registry import ENCODERS
+
+    encoder, encoder_cfg = ENCODERS.validate(section["encoder"], where=f"{level}.encoder")
+    cameras = encoder.cls.cameras(encoder_cfg, list(cfg.task.cameras)) or None  # what the encoder reads
     spec = DataSpec(
         folder=str(folder), mode="keypose" if level == "keypose_predictor" else "trajectory",
         labels=labels if keyposes else None, cameras=cameras, obs_horizon=section.get("obs_horizon", 2),
@@ -234,38 +238,90 @@ def stage_fit_trajectory(ctx: RunContext) -> None:
     _fit(ctx, "trajectory")
 
 
-def run_policy(cfg: DictConfig, run_dir: Path):
-    """The deployed policy of a run folder's checkpoints, and the trajectory generator's step."""
-    from bikc.policy.load import build_policy, find_checkpoint
+def run_checkpoints(cfg: DictConfig, run_dir: Path) -> tuple[Path, Path | None]:
+    """The trajectory generator's and (hierarchical runs) the keypose predictor's checkpoint that
+    ``evaluate.checkpoint`` picks in a run folder."""
+    from bikc.policy.load import find_checkpoint
+
+    which = cfg.evaluate.checkpoint
+    kp = find_checkpoint(run_dir / "keypose_predictor", which) if cfg.trajectory.keypose != "none" else None
+    return find_checkpoint(run_dir / "trajectory", which), kp
+
+
+def _parse_sampling(assignments: Sequence[str], where: str) -> dict[str, Any]:
+    import yaml
+
+    out: dict[str, Any] = {}
+    for text in assignments:
+        if "=" not in text:
+            raise ConfigError(f"--{where} '{text}' must look like key=value")
+        key, raw = text.split("=", 1)
+        try:
+            out[key.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            out[key.strip()] = raw
+    return out
+
+
+def set_sampling(module, assignments: Sequence[str], where: str = "sampling") -> None:
+    """Change sampling settings of a loaded module's head (``steps=2``) without retraining."""
+    changes = _parse_sampling(assignments, where)
+    if not changes:
+        return
+    try:
+        module.head.configure_sampling(**changes)
+    except KeyError as err:
+        raise ConfigError(f"--{where}: {err.args[0]}") from None
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"--{where} {', '.join(assignments)}: {err}") from None
+
+
+def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | None = None, *, run_dir: Path | None = None,
+                 label: str | None = None, sampling: Sequence[str] = (), keypose_sampling: Sequence[str] = (),
+                 video_dir: Path | None = None) -> dict[str, Any]:
+    """Closed-loop evaluation of checkpoints with a config's task and ``evaluate`` settings: S blocks of N
+    rollouts on evaluation (or tuning) seeds, never demonstration seeds; ``results.json`` in ``out``.
+    The evaluate stage and tools/eval.py both run this. Rollout workers load the config's plugin
+    folders and modules and those the checkpoints were trained with."""
+    from tqdm import tqdm
+
+    from bikc.data.shards import read_manifest
+    from bikc.plugins import PluginSet, plugin_dirs
+    from bikc.policy.load import build_policy, checkpoint_plugins
+    from bikc.results import evaluate_blocks, write_results
 
     ev = to_container(cfg.evaluate)
-    kp = find_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]) if cfg.trajectory.keypose != "none" else None
-    policy = build_policy(ev, find_checkpoint(run_dir / "trajectory", ev["checkpoint"]), kp,
-                          n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
-    return policy, policy.generator.checkpoint_step
+    policy = build_policy(ev, trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
+    set_sampling(policy.generator, sampling, "sampling")
+    if keypose_sampling:
+        if not hasattr(policy, "predictor"):
+            raise BikcError("--keypose-sampling: this policy has no keypose predictor")
+        set_sampling(policy.predictor, keypose_sampling, "keypose-sampling")
+    modules = [*cfg.plugins, *checkpoint_plugins(trajectory), *(checkpoint_plugins(keypose) if keypose else [])]
+    setup = PluginSet(tuple(str(d) for d in plugin_dirs(cfg.plugin_dirs)), tuple(dict.fromkeys(modules)))
+    folder = dataset_dir(cfg)
+    manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
+    start = time.time()
+    with tqdm(total=ev["episodes"] * ev["seeds"], desc=f"evaluate {label or cfg.method}", unit="rollout") as bar:
+        results = evaluate_blocks(policy, to_container(cfg.task), ev, video_dir if video_dir is not None else out / "videos",
+                                  manifest, setup=setup, advance=bar.update)
+    results.update({"method": label or cfg.method, "run": str(run_dir or ""), "checkpoint_step": policy.generator.checkpoint_step,
+                    "seed": int(cfg.seed), "checkpoint": ev["checkpoint"],
+                    "checkpoints": {"trajectory": str(trajectory), "keypose_predictor": str(keypose) if keypose else None},
+                    "sampling": {"trajectory": list(sampling), "keypose": list(keypose_sampling)}, "evaluate": ev,
+                    "nfe": policy.generator.head.nfe, "eval_seconds": time.time() - start})
+    write_results(out, results)
+    return results
 
 
 def stage_evaluate(ctx: RunContext) -> None:
     """Closed-loop rollouts on evaluation seeds (S blocks of N), logged to TensorBoard; results.json."""
-    from tqdm import tqdm
-
-    from bikc.data.shards import read_manifest
-    from bikc.results import evaluate_blocks, flat_hparams, log_evaluation, write_results
+    from bikc.results import flat_hparams, log_evaluation
 
     cfg = ctx.cfg
-    policy, step = run_policy(cfg, ctx.run_dir)
-    ev = to_container(cfg.evaluate)
-    folder = ctx.dataset or dataset_dir(cfg)
-    manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
-    total = ev["episodes"] * ev["seeds"]
-    start = time.time()
-    with tqdm(total=total, desc=f"evaluate {cfg.method}", unit="rollout") as bar:
-        results = evaluate_blocks(policy, to_container(cfg.task), ev, ctx.run_dir / "eval" / "videos", manifest,
-                                  setup=plugin_set(cfg), advance=bar.update)
-    results.update({"method": cfg.method, "run": str(ctx.run_dir), "checkpoint_step": step, "seed": int(cfg.seed),
-                    "eval_seconds": time.time() - start})
-    write_results(ctx.run_dir, results)
-    log_evaluation(ctx.run_dir / "eval" / "tensorboard", results, step,
+    trajectory, keypose = run_checkpoints(cfg, ctx.run_dir)
+    results = evaluate_run(cfg, ctx.run_dir, trajectory, keypose, run_dir=ctx.run_dir, video_dir=ctx.run_dir / "eval" / "videos")
+    log_evaluation(ctx.run_dir / "eval" / "tensorboard", results, results["checkpoint_step"],
                    hparams=flat_hparams({k: to_container(cfg[k]) if k != "method" else cfg.method
                                          for k in ("method", "trajectory", "train", "evaluate")}))
     a = results["aggregate"]

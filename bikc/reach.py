@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-ARM = 7  # joint values per arm in the 14-dim joint state: 6 joints + the gripper
+from bikc.robot import ARM
 
 
 def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,

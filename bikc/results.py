@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from bikc.config import EvaluateSection
 from bikc.files import atomic_write_text
 
 
@@ -55,9 +56,9 @@ def aggregate(blocks: Sequence[dict[str, Any]], stages: Sequence[str]) -> dict[s
     return out
 
 
-def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir: Path | None, manifest: dict | None = None,
+def evaluate_blocks(policy, task: dict[str, Any], ev: EvaluateSection, video_dir: Path | None, manifest: dict | None = None,
                     setup: Callable[[], Any] | None = None, advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
-    """``ev['seeds']`` blocks of ``ev['episodes']`` rollouts on evaluation seeds (never demo seeds);
+    """``ev.seeds`` blocks of ``ev.episodes`` rollouts on evaluation seeds (never demo seeds);
     ``setup`` fills the registries of the rollout workers (a :class:`bikc.plugins.PluginSet`)."""
     import os
 
@@ -67,23 +68,22 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: dict[str, Any], video_dir:
 
     entry, _ = TASKS.validate(task, where="task")
     stages = list(entry.cls.stages)
-    workers = int(ev["workers"])
+    workers = ev.workers
     threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
     blocks, episodes = [], []
-    for b in range(int(ev["seeds"])):
-        seeds = eval_seeds(int(ev["episodes"]), offset=int(ev.get("seed_offset", 0)) + b * int(ev["episodes"]),
-                           seed_set=ev.get("seed_set", "evaluation"))
+    for b in range(ev.seeds):
+        seeds = eval_seeds(ev.episodes, offset=ev.seed_offset + b * ev.episodes, seed_set=ev.seed_set)
         if manifest is not None:
             check_seeds_disjoint(seeds, manifest)
-        spec = RolloutSpec(task=task, seeds=seeds, workers=workers, batch_size=int(ev["batch_size"]),
-                           video_first=int(ev["videos"]) if b == 0 and video_dir else 0,
+        spec = RolloutSpec(task=task, seeds=seeds, workers=workers, batch_size=ev.batch_size,
+                           video_first=ev.videos if b == 0 and video_dir else 0,
                            video_dir=str(video_dir) if video_dir else None,
-                           video_resolution=tuple(ev["video_resolution"]), threads=threads, setup=setup)
+                           video_resolution=tuple(ev.video_resolution), threads=threads, setup=setup)
         out = evaluate(policy, spec, advance=advance)
         blocks.append(out["summary"])
         episodes += [{**e, "block": b} for e in out["episodes"]]
     out = {"task": task["name"], "stages": stages, "aggregate": aggregate(blocks, stages), "blocks": blocks, "episodes": episodes,
-           "seed_set": ev.get("seed_set", "evaluation")}
+           "seed_set": ev.seed_set}
     kp = keypose_summary(episodes)
     if kp:
         out["keyposes"] = kp

@@ -9,6 +9,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from bikc.config import EvaluateSection
+from bikc.robot import JOINTS
+
 
 def predict_on_episode(predictor, spec_kwargs: dict[str, Any], episode, labels: dict[str, Any], batch: int = 256) -> dict[str, np.ndarray]:
     """Predicted k_{j+1} and P(m_{j+1} = 1) at every step of ``episode``, given the labelled k_j (as in
@@ -32,7 +35,7 @@ def predict_on_episode(predictor, spec_kwargs: dict[str, Any], episode, labels: 
             "qpos": episode.arrays["qpos"]}
 
 
-def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_episodes: int, ev: dict[str, Any]) -> Path:
+def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_episodes: int, ev: EvaluateSection) -> Path:
     """``<run>/report/keyposes_<episode>.png`` (and a TensorBoard image) for the first held-out episode."""
     import matplotlib
 
@@ -45,7 +48,7 @@ def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_
     from bikc.policy.base import ModelInputs
     from bikc.policy.load import find_checkpoint, load_module
 
-    predictor = load_module(find_checkpoint(run_dir / "keypose_predictor", ev["checkpoint"]), ema=ev.get("ema", True))
+    predictor = load_module(find_checkpoint(run_dir / "keypose_predictor", ev.checkpoint), ema=ev.ema)
     inputs = ModelInputs.of(predictor)
     _, val = split_keys(episode_keys(dataset), val_episodes)
     key = val[0]
@@ -60,12 +63,12 @@ def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_
     names = [f"{arm} {j}" for arm in ("left", "right") for j in ("waist", "shoulder", "elbow", "forearm", "wrist", "wrist rot", "gripper")]
     fig, axes = plt.subplots(5, 3, figsize=(12, 11), sharex=True)
     t = np.arange(len(out["target"]))
-    for d, ax in enumerate(axes.flat[:14]):
+    for d, ax in enumerate(axes.flat[:JOINTS]):
         ax.plot(t, out["qpos"][:, d], color="0.75", lw=1, label="demo joint state")
         ax.step(t, out["target"][:, d], where="post", color="k", lw=1.2, label="labelled $k_{j+1}$")
         ax.plot(t, out["predicted"][:, d], ".", ms=2, color="tab:red", label="predicted $k_{j+1}$")
         ax.set_title(names[d], fontsize=8)
-    ax = axes.flat[14]
+    ax = axes.flat[JOINTS]
     ax.step(t, out["mode"], where="post", color="k", lw=1.2, label="labelled $m_{j+1}$")
     ax.plot(t, out["p_coordination"], ".", ms=2, color="tab:blue", label="predicted P(m=1)")
     ax.set_title("coordination mode", fontsize=8)

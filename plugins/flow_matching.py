@@ -39,9 +39,8 @@ class FlowMatchingConfig:
 
 @HEADS.register("flow_matching", config=FlowMatchingConfig)
 class FlowMatchingHead(Head):
-    def __init__(self, cfg: FlowMatchingConfig, net, sample_shape, **_: object) -> None:
-        super().__init__(net, sample_shape)
-        self.cfg = cfg
+    def __init__(self, cfg: FlowMatchingConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
+        super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
 
     @property
     def nfe(self) -> int:  # follows cfg.steps, also when it is changed after training
@@ -65,7 +64,7 @@ class FlowMatchingHead(Head):
     @torch.no_grad()
     def sample(self, cond, generator=None):
         b = cond.shape[0]
-        x = self._noise(b, cond, generator)
+        x = self.noise(b, cond, generator)
         dt = 1.0 / self.cfg.steps
         for i in range(self.cfg.steps):
             t = torch.full((b,), 1.0 - i * dt, device=cond.device, dtype=cond.dtype)

@@ -108,7 +108,7 @@ def test_resnet_has_groupnorm_and_no_batchnorm():
 
 
 def test_consistency_boundary_condition_and_scalings():
-    head = ConsistencyHead(ConsistencyConfig(), net=torch.nn.Identity(), sample_shape=(1, 2))
+    head = ConsistencyHead(ConsistencyConfig(), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=100)
     c_skip, c_out, _ = head.scalings(torch.tensor([0.002, 80.0], dtype=torch.float64))
     assert c_skip[0].item() == pytest.approx(1.0) and c_out[0].item() == pytest.approx(0.0, abs=1e-12)
     assert c_skip[1].item() == pytest.approx(0.25 / ((80 - 0.002) ** 2 + 0.25))
@@ -132,7 +132,7 @@ def test_consistency_loss_weighting_and_pseudo_huber():
         def forward(self, x, t, cond):
             return torch.zeros_like(x)
 
-    head = ConsistencyHead(ConsistencyConfig(s0=2, s1=2), net=Zero(), sample_shape=(1, 2), total_steps=10)
+    head = ConsistencyHead(ConsistencyConfig(s0=2, s1=2), net=Zero(), sample_shape=(1, 2), cond_dim=1, total_steps=10)
     torch.manual_seed(0)
     x0 = torch.full((1, 1, 2), 0.3)
     loss, _ = head.loss(x0, torch.zeros(1, 1), step=0)  # N = 3 scales
@@ -150,13 +150,33 @@ def test_consistency_loss_weighting_and_pseudo_huber():
 def test_ddpm_schedule_and_noising_identity():
     betas = squared_cosine_betas(100)
     assert betas.max() <= 0.999 and (betas > 0).all()
-    head = DDPMHead(DDPMConfig(), net=torch.nn.Identity(), sample_shape=(1, 2))
+    head = DDPMHead(DDPMConfig(), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=100)
     x0, eps = torch.randn(3, 1, 2), torch.randn(3, 1, 2)
     t = torch.tensor([0, 50, 99])
     abar = torch.cumprod(1 - betas, 0).float()[t].view(-1, 1, 1)
     torch.testing.assert_close(head.q_sample(x0, t, eps), abar.sqrt() * x0 + (1 - abar).sqrt() * eps)
-    assert DDPMHead(DDPMConfig(sampler="ddpm"), net=torch.nn.Identity(), sample_shape=(1, 2)).nfe == 100
+    assert DDPMHead(DDPMConfig(sampler="ddpm"), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=100).nfe == 100
     assert head.nfe == 10
+    head.configure_sampling(num_inference_steps=5)  # nfe follows the config (tools/eval.py --sampling)
+    assert head.nfe == 5 and head.cfg.num_inference_steps == 5
+    with pytest.raises(ValueError, match="num_inference_steps"):
+        head.configure_sampling(num_inference_steps=500)
+    with pytest.raises(KeyError, match="no setting 'steps'"):
+        head.configure_sampling(steps=2)
+
+
+def test_a_head_without_its_contract_cannot_be_built():
+    from bikc.models.heads.base import Head
+
+    class NoNfe(Head):
+        def loss(self, x0, cond, step=None):
+            return x0.sum(), {}
+
+        def sample(self, cond, generator=None):
+            return cond
+
+    with pytest.raises(TypeError, match="nfe"):
+        NoNfe(DDPMConfig(), torch.nn.Identity(), (1, 2), cond_dim=1, total_steps=1)
 
 
 def test_cvae_kl_is_zero_at_the_prior():

@@ -21,8 +21,8 @@ class Cfg:
 
 @HEADS.register("{name}", config=Cfg)
 class H(RegressionHead):
-    def __init__(self, cfg, net, sample_shape, **kw):
-        super().__init__(type("C", (), {{"clip_sample": True}})(), net, sample_shape)
+    def __init__(self, cfg, net, sample_shape, cond_dim, total_steps):
+        super().__init__(type("C", (), {{"clip_sample": True}})(), net, sample_shape, cond_dim, total_steps)
         self.gain = cfg.gain
 '''
 

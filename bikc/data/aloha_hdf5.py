@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 
 from bikc.data.shards import DataError, Episode, check_finite, decode_jpeg, encode_jpeg
+from bikc.robot import JOINTS
 
-JOINT_DIM = 14
+JOINT_DIM = JOINTS
 EOI = b"\xff\xd9"  # JPEG end-of-image marker
 
 

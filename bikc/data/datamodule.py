@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from bikc.data.shards import DataError, Episode, decode_jpeg, read_manifest, read_shard, verify_dataset
 from bikc.reach import reach_boundaries
+from bikc.robot import JOINTS
 
 
 @dataclass
@@ -330,7 +331,7 @@ class BikcDataModule(L.LightningDataModule):
         for k, arrs in acc.items():
             cat = np.concatenate(arrs)
             stats[k] = (cat.min(0).tolist(), cat.max(0).tolist())
-        stats["keypose"] = (stats["state"][0][:14], stats["state"][1][:14])  # keyposes are qpos
+        stats["keypose"] = (stats["state"][0][:JOINTS], stats["state"][1][:JOINTS])  # keyposes are qpos
         meta["state_dim"] = len(stats["state"][0])
         return stats, lengths, meta
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from bikc.envs.gl import ensure_gl
 from bikc.errors import ConfigError
+from bikc.robot import JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +131,8 @@ class AlohaTask:
     """Base class of the simulated bimanual tasks (joint-position control).
 
     Subclasses set ``name``, ``xml``, ``ee_xml``, ``entities``, ``stages`` and implement
-    ``sample_objects``, ``geom_entity`` and ``stage_flags``.
+    ``sample_objects``, ``geom_entity`` and ``stage_flags``; a task with a scripted expert (what the
+    record stage plays) implements ``expert_plan``.
     """
 
     name: str = ""
@@ -166,6 +168,15 @@ class AlohaTask:
         """(S,) uint8: which stage predicates hold at this step."""
         raise NotImplementedError
 
+    @classmethod
+    def expert_plan(cls, obj: np.ndarray, start: list, rng: np.random.Generator | None, noise: float):
+        """The scripted expert's end-effector waypoints (a :class:`bikc.envs.experts.ExpertPlan`) for the
+        object poses ``obj`` from the arms' start poses ``start``; ``noise`` (m) jitters the waypoints."""
+        from bikc.errors import BikcError
+
+        raise BikcError(f"task '{cls.name}' has no scripted expert to record demonstrations with: give data.path "
+                        f"(e.g. episodes imported with tools/import_aloha.py), or implement {cls.__name__}.expert_plan")
+
     def touching(self, geom_pairs: set[frozenset[str]]) -> set[tuple[str, str]]:
         """Sorted entity pairs in contact, from unordered geom-name pairs."""
         out = set()
@@ -192,8 +203,8 @@ class AlohaTask:
 
     def step(self, action: np.ndarray) -> dict[str, Any]:
         action = np.asarray(action, dtype=np.float64)
-        if action.shape != (14,):
-            raise ValueError(f"{self.name}: action must have shape (14,), got {action.shape}")
+        if action.shape != (JOINTS,):
+            raise ValueError(f"{self.name}: action must have shape ({JOINTS},), got {action.shape}")
         self.physics.data.ctrl[:] = joint_action_to_ctrl(action)
         self.physics.step(self.n_substeps)
         self.t += 1

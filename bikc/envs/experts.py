@@ -36,6 +36,7 @@ from bikc.envs.aloha import (
 )
 from bikc.envs.aloha import joint_action_to_ctrl as joint_action_ctrl
 from bikc.envs.rotations import quat_conj, quat_from_axis_angle, quat_mul, quat_rotate, quat_slerp
+from bikc.robot import JOINTS
 
 EXPERT_VERSION = "bikc-expert-1"
 OPEN, CLOSED = 1.0, 0.0
@@ -226,9 +227,6 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
 # ins_dx / ins_dz: right mocap at the end of the insertion, relative to the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower in its gripper).
 P = {"cube_dz": 0.008, "hand_dx": -0.028, "hand_dz": -0.022, "ins_dx": 0.0, "ins_dz": 0.005}
 
-PLANS = {"transfer_cube": transfer_cube_plan, "insertion": insertion_plan}
-
-
 def _jitter(rng: np.random.Generator | None, noise: float):
     def draw() -> np.ndarray:
         if rng is None or noise <= 0:
@@ -254,9 +252,9 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
     obj = task.object_pose_for_seed(seed)
     start = ee.reset(obj)
     rng = np.random.default_rng([seed, 1]) if noise > 0 else None
-    plan = PLANS[task.name](obj, start, rng, noise)
+    plan = task.expert_plan(obj, start, rng, noise)  # each task carries its own expert
     T = task.cfg.episode_len
-    actions = np.zeros((T, 14), dtype=np.float32)
+    actions = np.zeros((T, JOINTS), dtype=np.float32)
     flags = np.zeros((T, len(task.stages)), dtype=np.uint8)
     for t in range(T):
         left = interpolate(plan.left, t + 1)

@@ -33,6 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from bikc.envs.aloha import FPS, first_sustained
+from bikc.robot import JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -121,8 +122,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
         if not logs_itself:
             call_ms.append((time.perf_counter() - tic) * 1000.0)
             env_infer_s[~done] += call_ms[-1] / 1000.0
-        if action.shape != (n, 14):
-            raise ValueError(f"policy.act must return (B={n}, 14) actions, one per env, got shape {action.shape}")
+        if action.shape != (n, JOINTS):
+            raise ValueError(f"policy.act must return (B={n}, {JOINTS}) actions, one per env, got shape {action.shape}")
         for i in range(n):
             if done[i]:
                 continue

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bikc.envs.aloha import AlohaTask, TaskConfig, arm_entity
+from bikc.envs.experts import insertion_plan, transfer_cube_plan
 from bikc.registry import TASKS
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -25,6 +26,7 @@ class TransferCube(AlohaTask):
     stages = ("grasp", "lift", "transfer")
     object_dim = 7
     CUBE_Z = 0.02  # resting height of the cube centre (ACT samples z = 0.05, mid-air; we place it at rest)
+    expert_plan = staticmethod(transfer_cube_plan)
 
     @staticmethod
     def sample_objects(rng):
@@ -63,6 +65,7 @@ class Insertion(AlohaTask):
     object_dim = 14
     PEG_Z = 0.01
     SOCKET_Z = 0.022
+    expert_plan = staticmethod(insertion_plan)
 
     @staticmethod
     def sample_objects(rng):

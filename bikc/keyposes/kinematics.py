@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from bikc.envs.aloha import GRIPPER_POS_CLOSE, GRIPPER_POS_OPEN, assets_dir
+from bikc.robot import ARM_SLICE  # noqa: F401  - re-exported
 
 ARMS = ("left", "right")
 # Joint-vector slices of each arm in the 14-D layout, and the 16-D MuJoCo qpos indices they map to.
-ARM_SLICE = {"left": slice(0, 7), "right": slice(7, 14)}
 
 
 class ArmKinematics:

@@ -3,27 +3,27 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 
+from bikc.config import TrainSection
 from bikc.models.encoders.base import ObsSpec
-from bikc.registry import ENCODERS, HEADS, NETWORKS
+from bikc.registry import ENCODERS, HEADS, NETWORKS, validate_dataclass
 
-JOINTS = 14
+T = TypeVar("T")
+from bikc.robot import JOINTS  # noqa: F401  - re-exported
 
 
-@dataclass
-class TrainSettings:
-    """Paper Sec. IV-E and appendix C: AdamW, lr 1e-4 cosine to 0, weight decay 1e-6, batch 64."""
+def train_settings(train: dict[str, Any] | None) -> TrainSection:
+    """The ``train`` section a module was built with (its hyper-parameters), validated again; its
+    ``max_steps`` is the level's own step count."""
+    return validate_dataclass(TrainSection, dict(train or {}), "train", "the train section of a checkpoint")
 
-    lr: float = 1e-4
-    weight_decay: float = 1e-6
-    warmup_steps: int = 500
-    max_steps: int = 100_000
-    grad_clip: float | None = 1.0
-    state_noise: float = 0.0  # std of a Gaussian offset added to the normalized state while training
+
+def model_section(cls: type[T], model: dict[str, Any], where: str) -> T:
+    """A level's config section (its hyper-parameters), validated again."""
+    return validate_dataclass(cls, dict(model), where, f"the {where} section")
 
 
 def noisy_state(batch: dict[str, Any], std: float) -> dict[str, Any]:
@@ -89,7 +89,7 @@ def encode_observation(encoder, normalizer, batch: dict[str, Any]) -> torch.Tens
     return encoder(obs)
 
 
-def adamw_with_cosine(params, settings: TrainSettings) -> dict[str, Any]:
+def adamw_with_cosine(params, settings: TrainSection) -> dict[str, Any]:
     """``configure_optimizers`` of both LightningModules: AdamW, warm-up then cosine to 0, stepped per step."""
     opt = torch.optim.AdamW(params, lr=settings.lr, weight_decay=settings.weight_decay)
     sched = cosine_with_warmup(opt, settings.warmup_steps, settings.max_steps)

@@ -15,39 +15,47 @@ import torch.nn.functional as F
 import torchmetrics
 from torch import nn
 
+from bikc.config import KeyposePredictorSection
 from bikc.models.common import (
     JOINTS,
-    TrainSettings,
     adamw_with_cosine,
     build_encoder,
     build_head,
     component_modules,
     encode_observation,
+    model_section,
     noisy_state,
+    train_settings,
 )
 from bikc.models.normalizer import Normalizer
 
 
 class KeyposePredictor(L.LightningModule):
+    level = "keypose_predictor"  # the config section and run sub-folder of this level
+    monitor = "val/keypose_l2"  # the validation metric its best checkpoint is chosen by
+    data_mode = "keypose"  # the samples it trains on (bikc.data.datamodule.DataSpec.mode)
+
     def __init__(
         self,
-        model: dict[str, Any],  # the config's keypose_predictor section
+        model: dict[str, Any],  # the config's keypose_predictor section (plain containers, saved in the checkpoint)
         obs_spec: dict[str, Any],
         stats: dict[str, Any],
-        train: dict[str, Any] | None = None,
+        train: dict[str, Any] | None = None,  # the train section (max_steps: this level's)
         plugins: list[str] | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.hparams["components"] = component_modules(model)  # which plugin modules a checkpoint needs
-        self.settings = TrainSettings(**(train or {}))
-        self.beta = float(model.get("mode_loss_weight", 1.0))
+        self.hparams["level"] = self.level  # which class rebuilds this checkpoint
+        self.section: KeyposePredictorSection = model_section(KeyposePredictorSection, model, "keypose_predictor")
+        self.settings = train_settings(train)
+        self.beta = self.section.mode_loss_weight
         self.encoder = build_encoder(model["encoder"], obs_spec)
         # The condition: observation features and the current keypose k_j.
         self.cond_dim = self.encoder.out_dim + JOINTS
         self.head = build_head(model["head"], model["network"], (1, JOINTS), self.cond_dim, JOINTS,
                                total_steps=self.settings.max_steps)
-        hidden = int(model.get("mode_hidden", 256))
+        hidden = self.section.mode_hidden
         self.mode_head = nn.Sequential(nn.Linear(self.cond_dim, hidden), nn.Mish(), nn.Linear(hidden, hidden), nn.Mish(), nn.Linear(hidden, 1))
         self.normalizer = Normalizer(stats={k: tuple(v) for k, v in stats.items()})
         self.val_l2_left = torchmetrics.MeanMetric()

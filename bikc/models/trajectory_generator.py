@@ -13,34 +13,42 @@ import lightning as L
 import torch
 import torchmetrics
 
+from bikc.config import TrajectorySection
 from bikc.models.common import (
     JOINTS,
-    TrainSettings,
     adamw_with_cosine,
     build_encoder,
     build_head,
     component_modules,
     encode_observation,
+    model_section,
     noisy_state,
+    train_settings,
 )
 from bikc.models.normalizer import Normalizer
 
 
 class TrajectoryGenerator(L.LightningModule):
+    level = "trajectory"  # the config section and run sub-folder of this level
+    monitor = "val/action_mse"  # the validation metric its best checkpoint is chosen by
+    data_mode = "trajectory"  # the samples it trains on (bikc.data.datamodule.DataSpec.mode)
+
     def __init__(
         self,
-        model: dict[str, Any],  # the config's trajectory section (plain containers)
+        model: dict[str, Any],  # the config's trajectory section (plain containers, saved in the checkpoint)
         obs_spec: dict[str, Any],  # ObsSpec fields
         stats: dict[str, Any],  # normalization statistics from the training split
-        train: dict[str, Any] | None = None,  # TrainSettings fields
+        train: dict[str, Any] | None = None,  # the train section (max_steps: this level's)
         plugins: list[str] | None = None,  # plugin modules the components need (recorded for rebuilding)
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.hparams["components"] = component_modules(model)  # which plugin modules a checkpoint needs
-        self.settings = TrainSettings(**(train or {}))
-        self.use_keypose = model.get("keypose", "next") != "none"
-        self.horizon = int(model.get("horizon", 16))
+        self.hparams["level"] = self.level  # which class rebuilds this checkpoint
+        self.section: TrajectorySection = model_section(TrajectorySection, model, "trajectory")
+        self.settings = train_settings(train)
+        self.use_keypose = self.section.keypose != "none"
+        self.horizon = self.section.horizon
         self.encoder = build_encoder(model["encoder"], obs_spec)
         kp_dim = JOINTS if self.use_keypose else 0
         self.cond_dim = self.encoder.out_dim + kp_dim

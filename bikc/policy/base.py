@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from bikc.robot import JOINTS
+
 
 @dataclass(frozen=True)
 class ModelInputs:
@@ -82,7 +84,7 @@ class PolicyBase:
 
     def _pop(self, active: np.ndarray) -> np.ndarray:
         """(n, 14): the next queued action of every active env (zeros for the inactive ones)."""
-        out = np.zeros((len(self.queues), 14), dtype=np.float32)
+        out = np.zeros((len(self.queues), JOINTS), dtype=np.float32)
         for i in np.flatnonzero(active):
             out[i] = self.queues[i].popleft()
         return out

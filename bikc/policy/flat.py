@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
+from bikc.robot import JOINTS
 
 
 class ChunkPolicy(PolicyBase):
@@ -64,7 +65,7 @@ class TemporalEnsemblePolicy(ChunkPolicy):
         active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
         self.history.push(obs)
         rows = np.flatnonzero(active)
-        out = np.zeros((self.n, 14), dtype=np.float32)
+        out = np.zeros((self.n, JOINTS), dtype=np.float32)
         if not rows.size:
             return out
         t = np.asarray(obs["t"])

@@ -31,7 +31,8 @@ import numpy as np
 import torch
 
 from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
-from bikc.reach import ARM, keypose_reached  # noqa: F401  - re-exported
+from bikc.reach import keypose_reached  # noqa: F401  - re-exported
+from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
 REACH_ON = ("qpos", "action")
 COORDINATION_NORMS = ("per_arm", "joint")
@@ -73,10 +74,10 @@ class HierarchicalPolicy(PolicyBase):
     def reset(self, n: int) -> None:
         self.n = n
         self.history.reset()
-        self.k_cur = np.zeros((n, 14), dtype=np.float32)
-        self.k_nxt = np.zeros((n, 14), dtype=np.float32)
+        self.k_cur = np.zeros((n, JOINTS), dtype=np.float32)
+        self.k_nxt = np.zeros((n, JOINTS), dtype=np.float32)
         self.m_nxt = np.zeros(n, dtype=bool)
-        self.last_action = np.zeros((n, 14), dtype=np.float32)
+        self.last_action = np.zeros((n, JOINTS), dtype=np.float32)
         self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
         self.started = np.zeros(n, dtype=bool)
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(n)]

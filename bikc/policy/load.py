@@ -8,6 +8,7 @@ from typing import Any
 
 import torch
 
+from bikc.config import EvaluateSection
 from bikc.errors import BikcError
 
 log = logging.getLogger("bikc")
@@ -90,20 +91,22 @@ def find_checkpoint(level_dir: Path, which: str) -> Path:
 def load_module(path: str | Path, ema: bool = True, device: str | torch.device = "cpu") -> torch.nn.Module:
     """A KeyposePredictor or TrajectoryGenerator from a Lightning checkpoint, with its EMA weights when
     the checkpoint has them (what validation used), in eval mode."""
-    from bikc.models.keypose_predictor import KeyposePredictor
-    from bikc.models.trajectory_generator import TrajectoryGenerator
+    from bikc.errors import ConfigError, RegistryError
+    from bikc.models.levels import LEVELS, checkpoint_level
 
     ckpt = read_checkpoint(path)
     hp = ckpt.get("hyper_parameters")
-    if not hp or "model" not in hp:
+    if not hp or "model" not in hp or "state_dict" not in ckpt:
         raise BikcError(f"{path} is not a bikc checkpoint (no saved model hyper-parameters)")
-    names = {"keypose_predictor": KeyposePredictor, "trajectory": TrajectoryGenerator}
-    kind = "keypose_predictor" if any(k.startswith("mode_head.") for k in ckpt["state_dict"]) else "trajectory"
-    cls = names[kind]
-    from bikc.errors import RegistryError
+    level = checkpoint_level(ckpt)
+    if level not in LEVELS:
+        raise BikcError(f"{path} records the model level '{level}', which this bikc does not know (known: {', '.join(LEVELS)})")
+    cls = LEVELS[level]
 
     try:
         module = cls(**{k: hp[k] for k in ("model", "obs_spec", "stats", "train", "plugins") if k in hp})
+    except ConfigError as err:  # its saved settings no longer validate
+        raise BikcError(f"{path}: the settings saved in this checkpoint do not validate: {err}") from None
     except RegistryError as err:
         plugins = {k: m for k, m in (hp.get("components") or {}).items() if not m.startswith("bikc.")}
         listed = list(hp.get("plugins") or [])
@@ -125,23 +128,23 @@ def load_module(path: str | Path, ema: bool = True, device: str | torch.device =
     return module.to(device).eval()
 
 
-def build_policy(evaluate: dict[str, Any], trajectory_ckpt: str | Path, keypose_ckpt: str | Path | None, n_action_steps: int,
+def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path, keypose_ckpt: str | Path | None, n_action_steps: int,
                  seed: int = 0):
     """The deployed policy: hierarchical (Algorithm 1) when there is a keypose predictor, else a flat
     policy executing chunks or ACT's temporal ensemble (``evaluate.execution``)."""
     from bikc.policy.flat import ChunkPolicy, TemporalEnsemblePolicy
     from bikc.policy.hierarchical import HierarchicalPolicy
 
-    device = pick_device(evaluate.get("device", "auto"))
-    generator = load_module(trajectory_ckpt, ema=evaluate.get("ema", True))
+    ev = evaluate
+    device = pick_device(ev.device)
+    generator = load_module(trajectory_ckpt, ema=ev.ema)
     if generator.use_keypose:
         if keypose_ckpt is None:
             raise BikcError(f"{trajectory_ckpt} is keypose-conditioned: give the keypose predictor's checkpoint too")
-        predictor = load_module(keypose_ckpt, ema=evaluate.get("ema", True))
-        return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=evaluate["eps"],
-                                  mode_threshold=evaluate["mode_threshold"], reach_on=evaluate.get("reach_on", "qpos"),
-                                  coordination_norm=evaluate.get("coordination_norm", "per_arm"),
-                                  repredict=evaluate.get("repredict", "never"), seed=seed, device=device)
-    if evaluate.get("execution", "chunk") == "temporal_ensemble":
-        return TemporalEnsemblePolicy(generator, m=evaluate.get("ensemble_m", 0.01), seed=seed, device=device)
+        predictor = load_module(keypose_ckpt, ema=ev.ema)
+        return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=ev.eps, mode_threshold=ev.mode_threshold,
+                                  reach_on=ev.reach_on, coordination_norm=ev.coordination_norm, repredict=ev.repredict,
+                                  seed=seed, device=device)
+    if ev.execution == "temporal_ensemble":
+        return TemporalEnsemblePolicy(generator, m=ev.ensemble_m, seed=seed, device=device)
     return ChunkPolicy(generator, n_action_steps=n_action_steps, seed=seed, device=device)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torch import nn
@@ -23,6 +25,12 @@ class Encoder(nn.Module):
     ``obs["images"][camera]`` (B, H_o, 3, H, W) uint8 or float in [0, 1]; returns (B, out_dim)."""
 
     out_dim: int
+
+    @classmethod
+    def cameras(cls, cfg: Any, task_cameras: Sequence[str]) -> list[str]:
+        """The cameras this encoder reads, of those the task renders: only their frames are decoded and
+        batched for it. Default: none (a low-dim encoder); image encoders return the ones they use."""
+        return []
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:  # pragma: no cover - interface
         raise NotImplementedError

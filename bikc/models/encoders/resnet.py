@@ -72,6 +72,10 @@ class ResNetEncoderConfig:
 class ResNetEncoder(Encoder):
     """Per-camera ResNet-18 (GroupNorm, from scratch) features plus the state, over the history."""
 
+    @classmethod
+    def cameras(cls, cfg: ResNetEncoderConfig, task_cameras) -> list[str]:
+        return list(task_cameras)  # one trunk per camera the task renders
+
     def __init__(self, cfg: ResNetEncoderConfig, spec: ObsSpec, **_: object) -> None:
         super().__init__()
         if not spec.cameras:

@@ -76,11 +76,12 @@ def curriculum_steps(k: int, total_steps: int, s0: int, s1: int) -> int:
 class ConsistencyHead(Head):
     """Consistency model trained from scratch (consistency training); one-step sampling by default."""
 
-    def __init__(self, cfg: ConsistencyConfig, net, sample_shape, total_steps: int = 100_000, **_: object) -> None:
-        super().__init__(net, sample_shape)
-        self.cfg = cfg
-        self.total_steps = int(total_steps)
-        self.nfe = 1 + len(cfg.sample_sigmas)
+    def __init__(self, cfg: ConsistencyConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
+        super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
+
+    @property
+    def nfe(self) -> int:
+        return 1 + len(self.cfg.sample_sigmas)
 
     # -- parameterization ---------------------------------------------------------------------
     def scalings(self, sigma: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -138,12 +139,12 @@ class ConsistencyHead(Head):
     def sample(self, cond, generator=None):
         b = cond.shape[0]
         full = lambda v: torch.full((b,), float(v), device=cond.device, dtype=cond.dtype)  # noqa: E731
-        x = self._noise(b, cond, generator) * (self.cfg.sigma_max * self.cfg.sample_temperature)
+        x = self.noise(b, cond, generator) * (self.cfg.sigma_max * self.cfg.sample_temperature)
         x0 = self.denoise(x, full(self.cfg.sigma_max), cond)
         x0 = self._clip(x0)
         # Multistep sampling (Song et al. 2023, Alg. 1): re-noise to sigma, denoise again.
         for sigma in sorted(self.cfg.sample_sigmas, reverse=True):
-            noise = self._noise(b, cond, generator)
+            noise = self.noise(b, cond, generator)
             x = x0 + math.sqrt(sigma**2 - self.cfg.sigma_min**2) * noise
             x0 = self._clip(self.denoise(x, full(sigma), cond))
         return x0

@@ -44,15 +44,14 @@ def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tenso
 class CVAEHead(Head):
     """Conditional VAE over action chunks; the decoder network gets the latent as its input."""
 
-    nfe = 1
+    nfe = 1  # one decoder call, whatever the latent
 
     @staticmethod
     def network_input_shape(cfg: CVAEConfig, sample_shape: tuple[int, int]) -> tuple[int, int]:
         return (1, cfg.latent_dim)
 
-    def __init__(self, cfg: CVAEConfig, net, sample_shape, cond_dim: int, **_: object) -> None:
-        super().__init__(net, sample_shape)
-        self.cfg = cfg
+    def __init__(self, cfg: CVAEConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
+        super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
         T, D = self.sample_shape
         self.cls = nn.Parameter(torch.zeros(1, 1, cfg.d_model))
         self.action_in = nn.Linear(D, cfg.d_model)

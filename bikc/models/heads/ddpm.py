@@ -50,15 +50,17 @@ def squared_cosine_betas(num_steps: int, max_beta: float = 0.999, s: float = 0.0
 class DDPMHead(Head):
     """Denoising diffusion with epsilon prediction; DDPM or DDIM sampling."""
 
-    def __init__(self, cfg: DDPMConfig, net, sample_shape, **_: object) -> None:
-        super().__init__(net, sample_shape)
-        self.cfg = cfg
+    def __init__(self, cfg: DDPMConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
+        super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
         betas = squared_cosine_betas(cfg.num_train_steps)
         alphas = 1.0 - betas
         self.register_buffer("betas", betas.float(), persistent=False)
         self.register_buffer("alphas", alphas.float(), persistent=False)
         self.register_buffer("alphas_cumprod", torch.cumprod(alphas, 0).float(), persistent=False)
-        self.nfe = cfg.num_train_steps if cfg.sampler == "ddpm" else cfg.num_inference_steps
+
+    @property
+    def nfe(self) -> int:
+        return self.cfg.num_train_steps if self.cfg.sampler == "ddpm" else self.cfg.num_inference_steps
 
     def q_sample(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """Forward noising x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) noise; ``t`` is (B,) integer steps."""
@@ -79,7 +81,7 @@ class DDPMHead(Head):
     @torch.no_grad()
     def sample(self, cond, generator=None):
         b = cond.shape[0]
-        x = self._noise(b, cond, generator)
+        x = self.noise(b, cond, generator)
         if self.cfg.sampler == "ddpm":
             return self._sample_ddpm(x, cond, generator)
         return self._sample_ddim(x, cond)
@@ -99,7 +101,7 @@ class DDPMHead(Head):
             ) * x
             if t > 0:
                 var = beta_t * (1 - abar_prev) / (1 - abar_t)
-                x = mean + var.clamp_min(1e-20).sqrt() * self._noise(b, cond, generator)
+                x = mean + var.clamp_min(1e-20).sqrt() * self.noise(b, cond, generator)
             else:
                 x = mean
         return x

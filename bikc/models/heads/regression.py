@@ -24,9 +24,8 @@ class RegressionHead(Head):
 
     nfe = 1
 
-    def __init__(self, cfg: RegressionConfig, net, sample_shape, **_: object) -> None:
-        super().__init__(net, sample_shape)
-        self.cfg = cfg
+    def __init__(self, cfg: RegressionConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
+        super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
 
     def _predict(self, cond: torch.Tensor) -> torch.Tensor:
         b = cond.shape[0]
