@@ -179,6 +179,7 @@ def _fit(ctx: RunContext, level: str) -> None:
         val_episodes=train["val_episodes"], batch_size=train["batch_size"], num_workers=train["num_workers"],
         shuffle_buffer=train["shuffle_buffer"], seed=cfg.seed,
         switch_eps=section.get("switch_eps") if level == "trajectory" else None,
+        switch_pad=section.get("switch_pad", "label"),
     )
     import torch
 
@@ -386,6 +387,7 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
             parts.pop("keyposes")
     if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:
         parts["trajectory"].pop("switch_eps", None)  # the default keeps the keys of runs made before it
+        parts["trajectory"].pop("switch_pad", None)
     for k in ("workers",):
         if isinstance(parts.get("evaluate"), dict):
             parts["evaluate"].pop(k, None)

@@ -47,6 +47,7 @@ class DataSpec:
     # trajectory samples: None = sub-stages bounded by the labelled keypose steps (the paper); a number =
     # bounded where Algorithm 1's reach test with this eps would switch on the demonstration itself
     switch_eps: float | None = None
+    switch_pad: Literal["label", "reach"] = "label"  # chunks padded at the labelled step or at the switch
 
 
 def episode_keys(folder: str | Path) -> list[str]:
@@ -113,9 +114,17 @@ class EpisodeSamples:
             kp = np.asarray(lab["keyposes"], dtype=np.float32)
             modes = np.asarray(lab["modes"], dtype=np.float32)
             steps = lab["steps"]
-            if s.mode == "trajectory" and s.switch_eps is not None:
+            if s.mode == "trajectory" and s.switch_eps is not None and s.switch_pad == "reach":
                 steps = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps)
-            j_of_t, bound = substage_index(steps, T)
+                j_of_t, bound = substage_index(steps, T)
+            elif s.mode == "trajectory" and s.switch_eps is not None:
+                # the target keypose switches where the reach test fires; chunks still run (and are
+                # padded) up to the labelled keypose step, so the generator keeps closing in on it
+                j_of_t, _ = substage_index(reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps), T)
+                label_bound = [*steps[1:-1], T]
+                bound = np.asarray([label_bound[j] for j in j_of_t], dtype=np.int64)
+            else:
+                j_of_t, bound = substage_index(steps, T)
         else:
             j_of_t, bound = np.zeros(T, dtype=np.int64), np.full(T, T)
         for t in range(T):
