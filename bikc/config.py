@@ -39,8 +39,9 @@ from bikc.registry import (
     validate_dataclass,
 )
 
-Stage = Literal["record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report"]
+# The pipeline's stage names in order (what each does: bikc.pipeline.STAGES, which checks it agrees).
 STAGE_ORDER: tuple[str, ...] = ("record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report")
+StageName = Literal[STAGE_ORDER]  # type: ignore[valid-type]
 
 
 def _node(name: str, **fields: Any) -> Any:
@@ -228,7 +229,7 @@ class BikcConfig:
     seed: int = 0
     plugins: list[str] = field(default_factory=list)  # extra plugin modules to import
     plugin_dirs: list[str] = field(default_factory=lambda: ["plugins"])
-    stages: list[Stage] = field(default_factory=lambda: list(STAGE_ORDER))
+    stages: list[StageName] = field(default_factory=lambda: list(STAGE_ORDER))
     run: RunSection = field(default_factory=RunSection)
     task: dict[str, Any] = _node("transfer_cube")
     data: DataSection = field(default_factory=DataSection)

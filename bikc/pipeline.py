@@ -11,7 +11,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from bikc.config import STAGE_ORDER, save_config
+from bikc.config import STAGE_ORDER, save_config, section
 from bikc.errors import BikcError, ConfigError
 from bikc.registry import to_container
 
@@ -27,26 +27,6 @@ class RunContext:
 
 
 StageFn = Callable[[RunContext], None]
-
-# The config sections each stage's output depends on (its own and everything upstream). A stage whose
-# recorded key matches is skipped; one whose key changed is redone, and the stages after it with it.
-# record and label check their outputs in the dataset folder themselves.
-STAGE_INPUTS: dict[str, tuple[str, ...]] = {
-    "fit_keypose": ("seed", "task", "data", "keyposes", "keypose_predictor", "train"),
-    "fit_trajectory": ("seed", "task", "data", "keyposes", "trajectory", "train"),
-    "evaluate": ("seed", "task", "data", "keyposes", "keypose_predictor", "trajectory", "train", "evaluate"),
-    "report": ("seed", "task", "data", "keyposes", "keypose_predictor", "trajectory", "train", "evaluate"),
-}
-# Stages whose outputs a stage reads: when one of them ran, this one runs again too.
-STAGE_DEPENDS: dict[str, tuple[str, ...]] = {"evaluate": ("fit_keypose", "fit_trajectory"), "report": ("evaluate",)}
-# What a stage writes in the run folder (moved aside, never deleted, when its inputs change).
-STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
-    "fit_keypose": ("keypose_predictor",),
-    "fit_trajectory": ("trajectory",),
-    "evaluate": ("eval", "results.json"),
-    "report": ("results.md", "report"),
-}
-
 
 def plugin_set(cfg: DictConfig):
     """The plugin loading step of a config, for spawned workers."""
@@ -80,6 +60,11 @@ def dataset_dir(cfg: DictConfig) -> Path:
     cams = "-".join(cfg.task.cameras)
     h, w = cfg.task.resolution
     return Path(cfg.data.root) / f"{cfg.task.name}_{cams}_{h}x{w}_{cfg.task.render_quality}"
+
+
+def labels_name(cfg: DictConfig) -> str | None:
+    """The keypose sidecar a config trains on (None: a config without keyposes)."""
+    return section(cfg, "keyposes").sidecar_name() if cfg.keyposes is not None else None
 
 
 def stage_record(ctx: RunContext) -> None:
@@ -132,14 +117,14 @@ def stage_label(ctx: RunContext) -> None:
 
     cfg = ctx.cfg
     folder = ctx.dataset or dataset_dir(cfg)
-    section = validate_section(to_container(cfg.keyposes))
-    path = sidecar_path(folder, section.sidecar_name())
+    settings = validate_section(section(cfg, "keyposes"))
+    path = sidecar_path(folder, settings.sidecar_name())
     manifest = read_manifest(folder)
-    wanted = {"settings": stored_settings(section), "shards": [r["sha256"] for r in manifest.get("shards", [])]}
+    wanted = {"settings": stored_settings(settings), "shards": [r["sha256"] for r in manifest.get("shards", [])]}
     old: dict = {}
     if path.is_file() and "label" not in ctx.force:
         try:
-            old = read_sidecar(folder, section.sidecar_name())
+            old = read_sidecar(folder, settings.sidecar_name())
         except DataError as err:
             log.warning("label: %s; labelling again", err)
     if old and {"settings": old.get("settings"), "shards": old.get("dataset", {}).get("shards")} == wanted:
@@ -147,7 +132,7 @@ def stage_label(ctx: RunContext) -> None:
         summary = old["summary"]
     else:
         with tqdm(total=manifest["episodes"], desc="label keyposes", unit="ep") as bar:
-            path, summary = label_dataset(folder, section, advance=bar.update)
+            path, summary = label_dataset(folder, settings, advance=bar.update)
         log.info(
             "label: keyposes per episode min %d / mean %.1f / max %d; %.1f%% of steps in coordination -> %s",
             summary["keyposes_min"], summary["keyposes_mean"], summary["keyposes_max"],
@@ -158,43 +143,37 @@ def stage_label(ctx: RunContext) -> None:
 
 def _fit(ctx: RunContext, level: str) -> None:
     """Train one level (``keypose_predictor`` or ``trajectory``); resume from its last checkpoint."""
+    import dataclasses
     import json
 
     import lightning as L
-
-    from bikc.data.datamodule import BikcDataModule, DataSpec
-    from bikc.files import atomic_write_text
-    from bikc.keyposes.label import validate_section
-    from bikc.models.keypose_predictor import KeyposePredictor
-    from bikc.models.training import make_trainer
-    from bikc.models.trajectory_generator import TrajectoryGenerator
-    from bikc.policy.load import readable
-
-    cfg = ctx.cfg
-    section = to_container(cfg[level])
-    train = to_container(cfg.train)
-    folder = ctx.dataset or dataset_dir(cfg)
-    labels = validate_section(to_container(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
-    keyposes = level == "keypose_predictor" or section.get("keypose", "next") != "none"
-    from bikc.registry import ENCODERS
-
-    encoder, encoder_cfg = ENCODERS.validate(section["encoder"], where=f"{level}.encoder")
-    cameras = encoder.cls.cameras(encoder_cfg, list(cfg.task.cameras)) or None  # what the encoder reads
-    spec = DataSpec(
-        folder=str(folder), mode="keypose" if level == "keypose_predictor" else "trajectory",
-        labels=labels if keyposes else None, cameras=cameras, obs_horizon=section.get("obs_horizon", 2),
-        horizon=section.get("horizon", 16), use_object_state=section.get("use_object_state", False),
-        val_episodes=train["val_episodes"], batch_size=train["batch_size"], num_workers=train["num_workers"],
-        shuffle_buffer=train["shuffle_buffer"], seed=cfg.seed,
-        switch_eps=section.get("switch_eps") if level == "trajectory" else None,
-        switch_pad=section.get("switch_pad", "label"),
-    )
     import torch
 
     from bikc.cpu import set_threads, warn_if_cores_busy
+    from bikc.data.datamodule import BikcDataModule, DataSpec
+    from bikc.files import atomic_write_text
+    from bikc.models.levels import LEVELS
+    from bikc.models.training import make_trainer
+    from bikc.policy.load import readable
+    from bikc.registry import ENCODERS
 
-    threads = set_threads(train.get("threads"))
-    if train["accelerator"] == "cpu" or (train["accelerator"] == "auto" and not torch.cuda.is_available()):
+    cfg = ctx.cfg
+    cls = LEVELS[level]
+    sec = section(cfg, level)
+    train = section(cfg, "train")
+    trajectory = level == "trajectory"
+    labels = labels_name(cfg) if (not trajectory or sec.keypose != "none") else None
+    encoder, encoder_cfg = ENCODERS.validate(sec.encoder, where=f"{level}.encoder")
+    cameras = encoder.cls.cameras(encoder_cfg, list(cfg.task.cameras)) or None  # what the encoder reads
+    spec = DataSpec(
+        folder=str(ctx.dataset or dataset_dir(cfg)), mode=cls.data_mode, labels=labels, cameras=cameras,
+        obs_horizon=sec.obs_horizon, horizon=sec.horizon if trajectory else DataSpec.horizon,
+        use_object_state=sec.use_object_state, val_episodes=train.val_episodes, batch_size=train.batch_size,
+        num_workers=train.num_workers, shuffle_buffer=train.shuffle_buffer, seed=cfg.seed,
+        switch_eps=sec.switch_eps if trajectory else None, switch_pad=sec.switch_pad if trajectory else "label",
+    )
+    threads = set_threads(train.threads)
+    if train.accelerator == "cpu" or (train.accelerator == "auto" and not torch.cuda.is_available()):
         log.info("%s: training on the CPU with %d torch threads", level, threads)
         warn_if_cores_busy()
     L.seed_everything(cfg.seed, workers=True)
@@ -202,15 +181,15 @@ def _fit(ctx: RunContext, level: str) -> None:
     dm.setup()
     obs_spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": spec.obs_horizon, "cameras": cameras or [],
                 "image_shape": tuple(dm.meta["image_shape"])}
-    settings = {k: train[k] for k in ("lr", "weight_decay", "warmup_steps", "max_steps", "grad_clip", "state_noise")}
-    settings["max_steps"] = section.get("max_steps") or train["max_steps"]
-    cls, monitor = (KeyposePredictor, "val/keypose_l2") if level == "keypose_predictor" else (TrajectoryGenerator, "val/action_mse")
-    model = cls(section, obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
+    max_steps = sec.max_steps or train.max_steps
+    # what the module's optimizer and schedule read (the checkpoint keeps them as its hyper-parameters)
+    settings = {k: getattr(train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "state_noise")}
+    settings["max_steps"] = max_steps
+    model = cls(dataclasses.asdict(sec), obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
     out = ctx.run_dir / level
     last = out / "checkpoints" / "last.ckpt"
-    trainer = make_trainer(out, max_steps=settings["max_steps"], monitor=monitor, devices=train["devices"],
-                           accelerator=train["accelerator"], grad_clip=train["grad_clip"],
-                           val_every_steps=train["val_every_steps"], ema=train["ema"])
+    trainer = make_trainer(out, max_steps=max_steps, monitor=cls.monitor, devices=train.devices, accelerator=train.accelerator,
+                           grad_clip=train.grad_clip, val_every_steps=train.val_every_steps, ema=train.ema)
     resume = None
     if last.is_file():
         if readable(last):
@@ -244,7 +223,7 @@ def run_checkpoints(cfg: DictConfig, run_dir: Path) -> tuple[Path, Path | None]:
     ``evaluate.checkpoint`` picks in a run folder."""
     from bikc.policy.load import find_checkpoint
 
-    which = cfg.evaluate.checkpoint
+    which = section(cfg, "evaluate").checkpoint
     kp = find_checkpoint(run_dir / "keypose_predictor", which) if cfg.trajectory.keypose != "none" else None
     return find_checkpoint(run_dir / "trajectory", which), kp
 
@@ -284,6 +263,8 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
     rollouts on evaluation (or tuning) seeds, never demonstration seeds; ``results.json`` in ``out``.
     The evaluate stage and tools/eval.py both run this. Rollout workers load the config's plugin
     folders and modules and those the checkpoints were trained with."""
+    import dataclasses
+
     from tqdm import tqdm
 
     from bikc.data.shards import read_manifest
@@ -291,7 +272,7 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
     from bikc.policy.load import build_policy, checkpoint_plugins
     from bikc.results import evaluate_blocks, write_results
 
-    ev = to_container(cfg.evaluate)
+    ev = section(cfg, "evaluate")
     policy = build_policy(ev, trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
     set_sampling(policy.generator, sampling, "sampling")
     if keypose_sampling:
@@ -303,13 +284,13 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
     folder = dataset_dir(cfg)
     manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
     start = time.time()
-    with tqdm(total=ev["episodes"] * ev["seeds"], desc=f"evaluate {label or cfg.method}", unit="rollout") as bar:
+    with tqdm(total=ev.episodes * ev.seeds, desc=f"evaluate {label or cfg.method}", unit="rollout") as bar:
         results = evaluate_blocks(policy, to_container(cfg.task), ev, video_dir if video_dir is not None else out / "videos",
                                   manifest, setup=setup, advance=bar.update)
     results.update({"method": label or cfg.method, "run": str(run_dir or ""), "checkpoint_step": policy.generator.checkpoint_step,
-                    "seed": int(cfg.seed), "checkpoint": ev["checkpoint"],
+                    "seed": int(cfg.seed), "checkpoint": ev.checkpoint,
                     "checkpoints": {"trajectory": str(trajectory), "keypose_predictor": str(keypose) if keypose else None},
-                    "sampling": {"trajectory": list(sampling), "keypose": list(keypose_sampling)}, "evaluate": ev,
+                    "sampling": {"trajectory": list(sampling), "keypose": list(keypose_sampling)}, "evaluate": dataclasses.asdict(ev),
                     "nfe": policy.generator.head.nfe, "eval_seconds": time.time() - start})
     write_results(out, results)
     return results
@@ -362,26 +343,48 @@ def stage_report(ctx: RunContext) -> None:
             text += (f"\nLabelled keyposes per demonstration: min {lab['keyposes_min']} / mean {lab['keyposes_mean']:.1f} / "
                      f"max {lab['keyposes_max']}; {100 * lab['coordination_fraction']:.1f}% of steps in coordination.\n")
     if cfg.trajectory.keypose != "none":
-        from bikc.keyposes.label import validate_section
         from bikc.results_plots import plot_predicted_keyposes
 
-        labels = validate_section(to_container(cfg.keyposes)).sidecar_name()
-        png = plot_predicted_keyposes(ctx.run_dir, ctx.dataset or dataset_dir(cfg), labels, cfg.train.val_episodes,
-                                      to_container(cfg.evaluate))
+        png = plot_predicted_keyposes(ctx.run_dir, ctx.dataset or dataset_dir(cfg), labels_name(cfg), cfg.train.val_episodes,
+                                      section(cfg, "evaluate"))
         text += f"\nPredicted against labelled keyposes on a held-out demonstration: `{png.relative_to(ctx.run_dir)}`\n"
     atomic_write_text(ctx.run_dir / "results.md", text)
     log.info("report: %s", ctx.run_dir / "results.md")
     print(markdown_table([{"method": cfg.method, "results": results, "wall_minutes": wall}]), end="")
 
 
-STAGES: dict[str, StageFn] = {
-    "record": stage_record,
-    "label": stage_label,
-    "fit_keypose": stage_fit_keypose,
-    "fit_trajectory": stage_fit_trajectory,
-    "evaluate": stage_evaluate,
-    "report": stage_report,
-}
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the pipeline, declared once: its function, the config sections its output depends
+    on (its own and everything upstream; none: it checks its outputs itself, as record and label do in
+    the dataset folder), the settings inside those sections that change how it runs but not what it
+    makes, the stages whose outputs it reads (when one of them ran, it runs again too), and what it
+    writes in the run folder (moved aside, never deleted, when its inputs change)."""
+
+    name: str
+    run: StageFn
+    inputs: tuple[str, ...] = ()
+    ignore: tuple[str, ...] = ()  # dotted keys left out of its key
+    depends: tuple[str, ...] = ()
+    outputs: tuple[str, ...] = ()
+
+
+_HOW_TRAINING_RUNS = ("train.num_workers", "train.devices", "train.accelerator", "train.val_every_steps", "train.threads")
+_UPSTREAM = ("seed", "task", "data", "keyposes")
+STAGES: dict[str, Stage] = {s.name: s for s in (
+    Stage("record", stage_record),
+    Stage("label", stage_label),
+    Stage("fit_keypose", stage_fit_keypose, inputs=(*_UPSTREAM, "keypose_predictor", "train"), ignore=_HOW_TRAINING_RUNS,
+          outputs=("keypose_predictor",)),
+    Stage("fit_trajectory", stage_fit_trajectory, inputs=(*_UPSTREAM, "trajectory", "train"),
+          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps"), outputs=("trajectory",)),  # chunk execution: deployment
+    Stage("evaluate", stage_evaluate, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
+          ignore=(*_HOW_TRAINING_RUNS, "evaluate.workers"), depends=("fit_keypose", "fit_trajectory"), outputs=("eval", "results.json")),
+    Stage("report", stage_report, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
+          ignore=(*_HOW_TRAINING_RUNS, "evaluate.workers"), depends=("evaluate",), outputs=("results.md", "report")),
+)}
+if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names are these
+    raise RuntimeError(f"bikc.pipeline.STAGES {tuple(STAGES)} and bikc.config.STAGE_ORDER {STAGE_ORDER} disagree")
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
@@ -390,21 +393,19 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
     import hashlib
     import json
 
-    if stage not in STAGE_INPUTS:
+    decl = STAGES[stage]
+    if not decl.inputs:
         return None
-    parts = {k: to_container(cfg[k]) if hasattr(cfg[k], "keys") else cfg[k] for k in STAGE_INPUTS[stage]}
-    for k in ("num_workers", "devices", "accelerator", "val_every_steps", "threads"):
-        parts["train"].pop(k, None)  # how training runs, not what it learns
-    if stage == "fit_trajectory":
-        parts["trajectory"].pop("n_action_steps", None)  # a deployment setting
-        if cfg.trajectory.keypose == "none":
-            parts.pop("keyposes")
+    parts = {k: to_container(cfg[k]) if hasattr(cfg[k], "keys") else cfg[k] for k in decl.inputs}
+    for dotted in decl.ignore:
+        head, _, key = dotted.partition(".")
+        if isinstance(parts.get(head), dict):
+            parts[head].pop(key, None)
+    if stage == "fit_trajectory" and cfg.trajectory.keypose == "none":
+        parts.pop("keyposes")  # a flat policy trains without keypose labels
     if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:
         parts["trajectory"].pop("switch_eps", None)  # the default keeps the keys of runs made before it
         parts["trajectory"].pop("switch_pad", None)
-    for k in ("workers",):
-        if isinstance(parts.get("evaluate"), dict):
-            parts["evaluate"].pop(k, None)
     parts["data"] = str(dataset_dir(cfg))
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -444,7 +445,7 @@ def _move_aside(run_dir: Path, stage: str) -> list[str]:
     """Rename a stage's outputs to <name>.replaced-<time> (nothing is deleted)."""
     moved = []
     tag = time.strftime("%Y%m%d-%H%M%S")
-    for name in STAGE_OUTPUTS.get(stage, ()):
+    for name in STAGES[stage].outputs:
         path = run_dir / name
         if path.exists():
             path.rename(run_dir / f"{name}.replaced-{tag}")
@@ -470,7 +471,7 @@ def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:
     for stage in cfg.stages:
         key = stage_key(cfg, stage)
         old = stamps.get(stage)
-        upstream = [d for d in STAGE_DEPENDS.get(stage, ()) if d in ran]
+        upstream = [d for d in STAGES[stage].depends if d in ran]
         if key is not None and old is not None:
             finished = "finished" in old
             if old.get("key") == key and stage not in force and not upstream:
@@ -491,7 +492,7 @@ def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:
         if key is not None:
             stamps[stage] = {"key": key, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
             _write_stamps(run_dir, stamps)
-        STAGES[stage](ctx)
+        STAGES[stage].run(ctx)
         ran.add(stage)
         if key is not None:
             stamps[stage].update({"finished": time.strftime("%Y-%m-%d %H:%M:%S"), "seconds": round(time.time() - tic, 1)})

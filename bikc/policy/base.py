@@ -22,9 +22,8 @@ class ModelInputs:
 
     @classmethod
     def of(cls, module: torch.nn.Module) -> ModelInputs:
-        hp = module.hparams
-        model, spec = hp["model"], hp["obs_spec"]
-        return cls(int(model.get("obs_horizon", 2)), bool(model.get("use_object_state", False)), tuple(spec.get("cameras") or ()))
+        sec = module.section  # its config section, validated when the module was built
+        return cls(sec.obs_horizon, sec.use_object_state, tuple(module.hparams["obs_spec"].get("cameras") or ()))
 
 
 class History:

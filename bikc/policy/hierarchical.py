@@ -24,19 +24,22 @@ its own keyposes and queue.
 
 from __future__ import annotations
 
+import typing
 from collections import deque
 from typing import Any
 
 import numpy as np
 import torch
 
+from bikc.config import EvaluateSection, TrajectorySection
 from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
 from bikc.reach import keypose_reached  # noqa: F401  - re-exported
 from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
-REACH_ON = ("qpos", "action")
-COORDINATION_NORMS = ("per_arm", "joint")
-REPREDICT = ("never", "chunk")
+_EV = EvaluateSection  # the defaults below are the evaluate section's (one place)
+REACH_ON = typing.get_args(typing.get_type_hints(_EV)["reach_on"])
+COORDINATION_NORMS = typing.get_args(typing.get_type_hints(_EV)["coordination_norm"])
+REPREDICT = typing.get_args(typing.get_type_hints(_EV)["repredict"])
 
 
 class HierarchicalPolicy(PolicyBase):
@@ -44,12 +47,12 @@ class HierarchicalPolicy(PolicyBase):
         self,
         predictor: torch.nn.Module,  # KeyposePredictor
         generator: torch.nn.Module,  # TrajectoryGenerator (keypose-conditioned)
-        n_action_steps: int = 8,
-        eps: float = 0.06,  # paper Sec. V: 0.06 in simulation, 0.2 on the real robot
-        mode_threshold: float = 0.5,  # P(m = 1) above which a keypose is in coordination mode
-        reach_on: str = "qpos",  # "qpos": observed joint state (authors' code); "action": a_t (paper's text)
-        coordination_norm: str = "per_arm",  # "per_arm" (authors' code) or "joint" (paper's text)
-        repredict: str = "never",  # "never" (paper) or "chunk": redraw the keypose before every new chunk
+        n_action_steps: int = TrajectorySection.n_action_steps,
+        eps: float = _EV.eps,  # paper Sec. V: 0.06 in simulation, 0.2 on the real robot
+        mode_threshold: float = _EV.mode_threshold,  # P(m = 1) above which a keypose is in coordination mode
+        reach_on: str = _EV.reach_on,  # "qpos": observed joint state (authors' code); "action": a_t (paper's text)
+        coordination_norm: str = _EV.coordination_norm,  # "per_arm" (authors' code) or "joint" (paper's text)
+        repredict: str = _EV.repredict,  # "never" (paper) or "chunk": redraw the keypose before every new chunk
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
