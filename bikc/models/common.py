@@ -10,9 +10,9 @@ import torch
 from bikc.config import TrainSection
 from bikc.models.encoders.base import ObsSpec
 from bikc.registry import ENCODERS, HEADS, NETWORKS, validate_dataclass
+from bikc.robot import JOINTS  # noqa: F401  - re-exported
 
 T = TypeVar("T")
-from bikc.robot import JOINTS  # noqa: F401  - re-exported
 
 
 def train_settings(train: dict[str, Any] | None) -> TrainSection:
