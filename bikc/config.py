@@ -228,7 +228,7 @@ class BikcConfig:
     method: str
     seed: int = 0
     plugins: list[str] = field(default_factory=list)  # extra plugin modules to import
-    plugin_dirs: list[str] = field(default_factory=lambda: ["plugins"])
+    plugin_dirs: list[str] = field(default_factory=list)  # folders of plugin files; one that does not exist is an error
     stages: list[StageName] = field(default_factory=lambda: list(STAGE_ORDER))
     run: RunSection = field(default_factory=RunSection)
     task: dict[str, Any] = _node("transfer_cube")
@@ -313,6 +313,40 @@ def read_yaml(path: str | Path, what: str = "config file") -> DictConfig:
     if not isinstance(node, DictConfig):
         raise ConfigError(f"{what} {path} must hold a mapping at the top, got a list")
     return node
+
+
+def read_config(path: str | Path, _seen: tuple[Path, ...] = ()) -> DictConfig:
+    """A run config file with its ``base:`` files merged under it (paths relative to the file; a list
+    merges in order). The file's own values win; a component node (``trajectory.head``, ...) that names
+    another component than its base's replaces the base's node whole, so no stale keys carry over."""
+    path = Path(path)
+    if path.resolve() in _seen:
+        chain = " -> ".join(str(p) for p in (*_seen, path.resolve()))
+        raise ConfigError(f"config {path}: its base files form a loop ({chain})")
+    node = read_yaml(path)
+    base = node.pop("base", None) if "base" in node else None
+    if base is None:
+        return node
+    bases = [base] if isinstance(base, str) else list(base) if OmegaConf.is_list(base) or isinstance(base, list) else None
+    if not bases or not all(isinstance(b, str) for b in bases):
+        raise ConfigError(f"config {path}: 'base' must be a file name or a list of them (relative to {path.parent}), got {base!r}")
+    merged = OmegaConf.create({})
+    for b in bases:
+        merged = _merge_onto(merged, read_config(path.parent / b, (*_seen, path.resolve())))
+    return _merge_onto(merged, node)
+
+
+def _merge_onto(base: DictConfig, top: DictConfig) -> DictConfig:
+    for dotted, _ in COMPONENTS:
+        if dotted.endswith("[]") or dotted == "task":
+            continue  # lists are replaced whole by the merge; every task shares one settings class
+        new, old = OmegaConf.select(top, dotted, default=None), OmegaConf.select(base, dotted, default=None)
+        if isinstance(new, DictConfig) and isinstance(old, DictConfig) and new.get("name", old.get("name")) != old.get("name"):
+            OmegaConf.update(base, dotted, None, merge=False)  # another component: the base's node does not apply
+    try:
+        return OmegaConf.merge(base, top)  # type: ignore[return-value]
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"cannot merge a config onto its base: {err}") from None
 
 
 def parse_override(text: str) -> tuple[str, Any, bool]:
@@ -413,7 +447,7 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
 
 def load_config(path: str | Path, overrides: Sequence[str] = ()) -> DictConfig:
     """Read ``path``, apply ``overrides`` and validate the whole config. Raises ConfigError."""
-    raw = read_yaml(path)
+    raw = read_config(path)
     apply_overrides(raw, overrides)
     return validate(raw, source=str(path))
 
@@ -421,9 +455,9 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> DictConfig:
 def raw_plugins(path: str | Path, overrides: Sequence[str] = ()) -> tuple[list[str], list[str]]:
     """The ``plugins`` and ``plugin_dirs`` lists of a config before validation: plugins must be loaded
     first, since they may register components the config names."""
-    raw = apply_overrides(read_yaml(path), overrides)
+    raw = apply_overrides(read_config(path), overrides)
     mods = raw.get("plugins", []) or []
-    dirs = raw.get("plugin_dirs", ["plugins"]) or []
+    dirs = raw.get("plugin_dirs", []) or []
     for name, val in (("plugins", mods), ("plugin_dirs", dirs)):
         if not OmegaConf.is_list(val) and not isinstance(val, list):
             raise ConfigError(f"{path}: '{name}' must be a list of strings, got {val!r}")

@@ -52,7 +52,7 @@ keypose_predictor:     # paper Sec. IV-C: shared encoder, keypose head + MLP mod
   obs_horizon: 2
 
 trajectory:            # paper Sec. IV-D
-  keypose: next        # trained on k_{j+1}, the keypose it is given at deployment (GUIDE.md §7)
+  keypose: next        # trained on k_{j+1}, the keypose it is given at deployment (docs/architecture.md)
   horizon: 16          # H_a
   n_action_steps: 8
   obs_horizon: 2       # H_o

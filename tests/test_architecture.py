@@ -125,3 +125,34 @@ def test_the_registry_imports_no_component():
     assert graph["bikc.registry"] <= {"bikc.errors"}, graph["bikc.registry"]
     for low in ("bikc.envs.runner", "bikc.data.record", "bikc.data.shards", "bikc.config"):
         assert "bikc.builtins" not in graph[low], low
+
+
+def test_components_declare_what_they_need():
+    """Encoders say which cameras they read, tasks carry their expert (a plugin task without one gets a
+    clear error), checkpoints name their level."""
+    import numpy as np
+    import pytest
+
+    from bikc.envs.aloha import AlohaTask
+    from bikc.errors import BikcError
+    from bikc.models.levels import LEVELS, checkpoint_level
+    from bikc.plugins import load_builtins
+    from bikc.registry import ENCODERS, TASKS
+
+    load_builtins()
+    state, resnet = ENCODERS.validate({"name": "state"}), ENCODERS.validate({"name": "resnet18"})
+    assert state[0].cls.cameras(state[1], ["top", "angle"]) == []  # a low-dim encoder decodes no frame
+    assert resnet[0].cls.cameras(resnet[1], ["top", "angle"]) == ["top", "angle"]
+    for name in ("transfer_cube", "insertion"):
+        assert TASKS.get(name).cls.expert_plan is not AlohaTask.expert_plan
+
+    class NoExpert(AlohaTask):
+        name = "no_expert"
+
+    with pytest.raises(BikcError, match="no scripted expert.*data.path"):
+        NoExpert.expert_plan(np.zeros(7), [], None, 0.0)
+    assert set(LEVELS) == {"keypose_predictor", "trajectory"}
+    assert checkpoint_level({"hyper_parameters": {"level": "trajectory"}, "state_dict": {"mode_head.0.weight": 0}}) == "trajectory"
+    # checkpoints written before the level was recorded: told apart by the mode head
+    assert checkpoint_level({"hyper_parameters": {}, "state_dict": {"mode_head.0.weight": 0}}) == "keypose_predictor"
+    assert checkpoint_level({"hyper_parameters": {}, "state_dict": {"head.net.w": 0}}) == "trajectory"

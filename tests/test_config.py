@@ -142,3 +142,41 @@ def test_saved_config_reloads_identically(tmp_path):
 
 def test_errors_are_bikc_errors():
     assert issubclass(ConfigError, BikcError) and issubclass(RegistryError, BikcError)
+
+
+def test_a_method_file_holds_only_what_differs_from_its_base(tmp_path):
+    """``base:`` merges the base file under this one; a component node naming another component replaces
+    the base's node whole (no stale keys), one naming the same component is merged into it."""
+    base = tmp_path / "b.yaml"
+    base.write_text(MAIN.read_text())
+    (tmp_path / "m.yaml").write_text(
+        "base: b.yaml\nmethod: cp\nstages: [record, fit_trajectory, evaluate, report]\nkeyposes: null\n"
+        "keypose_predictor: null\ntrajectory:\n  keypose: none\n  head: {name: ddpm, num_inference_steps: 5}\n"
+        "  network: {name: unet1d, kernel_size: 3}\ntrain: {lr: 3.0e-4}\n"
+    )
+    cfg = load_config(tmp_path / "m.yaml")
+    full = load_config(MAIN)
+    assert cfg.method == "cp" and cfg.keypose_predictor is None and cfg.trajectory.keypose == "none"
+    assert cfg.trajectory.head.name == "ddpm" and cfg.trajectory.head.num_inference_steps == 5 and "sigma_max" not in cfg.trajectory.head
+    assert cfg.trajectory.network.kernel_size == 3 and cfg.trajectory.network.down_dims == full.trajectory.network.down_dims
+    assert cfg.train.lr == 3e-4 and cfg.train.batch_size == full.train.batch_size and cfg.task == full.task
+    (tmp_path / "loop_a.yaml").write_text("base: loop_b.yaml\nmethod: x\n")
+    (tmp_path / "loop_b.yaml").write_text("base: loop_a.yaml\nmethod: y\n")
+    with pytest.raises(ConfigError, match="loop"):
+        load_config(tmp_path / "loop_a.yaml")
+    (tmp_path / "nobase.yaml").write_text("base: missing.yaml\nmethod: x\n")
+    with pytest.raises(ConfigError, match="missing.yaml"):
+        load_config(tmp_path / "nobase.yaml")
+    (tmp_path / "badbase.yaml").write_text("base: {a: 1}\nmethod: x\n")
+    with pytest.raises(ConfigError, match="'base' must be a file name"):
+        load_config(tmp_path / "badbase.yaml")
+
+
+def test_shipped_method_files_are_short():
+    """Every method file but BiKC+'s names bikc_plus.yaml as its base and holds only its differences."""
+    for folder in (REPO / "configs", REPO / "configs" / "state"):
+        for path in folder.glob("*.yaml"):
+            if path.stem == "bikc_plus":
+                continue
+            lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+            assert lines[0] == "base: bikc_plus.yaml" and len(lines) <= 20, (path, len(lines))

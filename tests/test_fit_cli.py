@@ -61,8 +61,21 @@ def test_print_config_and_list():
     assert "name: ddpm" in out.stdout
     out = fit("--list")
     assert out.returncode == 0 and "consistency" in out.stdout and "sigma_max: float = 80.0" in out.stdout
-    out = subprocess.run([sys.executable, "tools/registry.py"], cwd=REPO, capture_output=True, text=True)
-    assert out.returncode == 0 and "heads (" in out.stdout
+    assert "heads (" in out.stdout
+
+
+def test_console_scripts_and_one_command_line_grammar(tmp_path):
+    """The installed entry points run the same tools as ``python tools/<x>.py``; every tool takes its
+    key=value overrides before or after its options."""
+    bindir = Path(sys.executable).parent
+    for script in ("bikc-fit", "bikc-eval", "bikc-record", "bikc-label", "bikc-compare", "bikc-diagnose"):
+        assert (bindir / script).is_file(), f"{script} is not installed next to {sys.executable} (pip install -e .)"
+    out = subprocess.run([str(bindir / "bikc-fit"), "--list"], cwd=REPO, capture_output=True, text=True)
+    assert out.returncode == 0 and "heads (" in out.stdout, out.stderr
+    # an override after an option: parsed, then refused for the missing run folder (not "unrecognized arguments")
+    out = subprocess.run([sys.executable, "tools/eval.py", "--run", str(tmp_path / "none"), "--label", "x", "evaluate.videos=0"],
+                         cwd=REPO, capture_output=True, text=True)
+    assert "unrecognized arguments" not in out.stderr and out.returncode == 2 and "none" in out.stderr, out.stderr
 
 
 def test_help_documents_options():
@@ -132,7 +145,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert all(e["seed"] >= 1_000_000_000 for e in res["episodes"])  # evaluation seeds, never demo seeds
     assert a["stages"]["grasp"]["mean"] >= a["stages"]["lift"]["mean"] >= a["stages"]["transfer"]["mean"]  # cumulative
     assert len(a["overall_ci95"]) == 2 and a["overall_ci95"][0] <= a["overall"]["mean"] <= a["overall_ci95"][1]
-    assert (run / "eval" / "videos").glob("*.mp4") and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
+    assert list((run / "eval" / "videos").glob("*.mp4")) and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
     md = (run / "results.md").read_text()
     assert "| bikc_plus |" in md and "overall (%)" in md and list((run / "report").glob("keyposes_*.png"))
     assert "overall (%)" in out.stdout  # the table is printed

@@ -35,8 +35,7 @@ def test_head_contract(name):
     loss, logs = head.loss(x0, cond, step=10)
     assert loss.ndim == 0 and torch.isfinite(loss) and isinstance(logs, dict)
     loss.backward()
-    grads = [p.grad for p in head.parameters() if p.requires_grad and p.grad is not None]
-    assert grads and all(torch.isfinite(g).all() for g in grads)
+    _check_gradients(head)
     assert isinstance(head.nfe, int) and head.nfe >= 1
     head.eval()
     a = head.sample(cond, generator=torch.Generator().manual_seed(3))
@@ -59,6 +58,20 @@ def test_network_contract(name, T):
     out = net(x, torch.rand(2) * 10, torch.randn(2, 20))
     assert out.shape == (2, T, 14) and torch.isfinite(out).all()
     out.sum().backward()
+    _check_gradients(net, x)
+
+
+def _check_gradients(module: torch.nn.Module, *inputs: torch.Tensor) -> None:
+    """After a backward pass: every trainable parameter got a finite gradient, most of them non-zero,
+    and each input that requires grad got one (the output depends on it)."""
+    params = [(n, p) for n, p in module.named_parameters() if p.requires_grad]
+    missing = [n for n, p in params if p.grad is None]
+    assert not missing, f"parameters without a gradient: {missing[:5]}"
+    assert all(torch.isfinite(p.grad).all() for _, p in params)
+    nonzero = sum(bool(p.grad.abs().sum() > 0) for _, p in params)
+    assert nonzero >= 0.5 * len(params), f"only {nonzero} of {len(params)} parameters got a non-zero gradient"
+    for x in inputs:
+        assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
 @pytest.mark.parametrize("variant", [{"conditioning": "film"}, {"conditioning": "concat"}, {"conditioning": "concat", "input_gain": True},
@@ -93,6 +106,7 @@ def test_encoder_contract(name):
     feat = enc(obs)
     assert feat.shape == (3, enc.out_dim) and torch.isfinite(feat).all()
     feat.sum().backward()
+    _check_gradients(enc)
     enc.eval()
     torch.testing.assert_close(enc(obs), enc(obs))  # evaluation (centre crop) is deterministic
     twin = ENCODERS.build(node, spec=spec)

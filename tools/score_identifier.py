@@ -1,50 +1,7 @@
 #!/usr/bin/env python
-"""Score a coordination-mode identifier against sim_contact on recorded sim demonstrations: per-step
-agreement of the coordination labels, and precision / recall / F1 of the coordination steps.
+"""`python tools/score_identifier.py ...` runs `bikc-score-identifier` (bikc/cli/score_identifier.py): see its --help."""
 
-Example:
-  python tools/score_identifier.py --data data/transfer_cube --identifier gripper
-"""
-
-from __future__ import annotations
-
-import argparse
-import json
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, plugin_dirs, run_main, setup_logging  # noqa: E402
-
-
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", type=Path, required=True)
-    p.add_argument("--identifier", required=True, help="identifier to score (gripper, vlm, ...)")
-    p.add_argument("--preset", type=Path, help="keyposes settings YAML (default configs/keyposes/<task>.yaml)")
-    p.add_argument("--per-episode", action="store_true", help="print every episode's scores")
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides, e.g. identifier.same_object_distance=0.1")
-    args = p.parse_args()
-    setup_logging()
-    from tqdm import tqdm
-
-    from bikc.data.shards import read_manifest
-    from bikc.keyposes.label import load_preset
-    from bikc.keyposes.score import score_identifier
-    from bikc.plugins import load_plugins
-
-    load_plugins(plugin_dirs())
-    manifest = read_manifest(args.data)
-    section = load_preset(args.preset, manifest.get("task"), [f"identifier={{name: {args.identifier}}}", *args.overrides], REPO)
-    with tqdm(total=manifest["episodes"], desc=f"scoring {args.identifier}", unit="ep") as bar:
-        result = score_identifier(args.data, section, advance=bar.update)
-    if args.per_episode:
-        for key, s in result["per_episode"].items():
-            print(f"{key}: " + ", ".join(f"{k} {v:.3f}" for k, v in s.items()))
-    print(json.dumps({k: v for k, v in result.items() if k != "per_episode"}))
-    return 0
-
+from bikc.cli.score_identifier import cli
 
 if __name__ == "__main__":
-    run_main(main)
+    cli()

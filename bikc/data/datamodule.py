@@ -373,7 +373,3 @@ class BikcDataModule(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self.val_keys, False, self.val_samples)
-
-    @property
-    def steps_per_epoch(self) -> int:
-        return max(1, math.floor(self.train_samples / self.spec.batch_size))

@@ -1,7 +1,7 @@
 """Low-level trajectory generator pi_theta(a_t..a_{t+H_a-1} | o_{t-H_o+1..t}, k_{j+1}) (paper Sec. IV-D).
 
 Conditioned on the target keypose k_{j+1}, the one it is given at deployment (the public reference
-code trains on k_j; GUIDE.md §7); ``keypose: none`` gives the flat baselines (CP, DP, ACT). Glue only:
+code trains on k_j; docs/architecture.md, "Design decisions"); ``keypose: none`` gives the flat baselines (CP, DP, ACT). Glue only:
 encoder, network and head come from the registries; normalization statistics are buffers.
 """
 

@@ -1,0 +1,129 @@
+"""Offline diagnostics of a run on its held-out demonstrations: why does a policy fail?
+
+Examples:
+  python tools/diagnose.py --run runs/transfer_cube/bikc_plus/sweep
+  python tools/diagnose.py --run runs/transfer_cube/cp/sweep --draws 8 --stride 2
+  python tools/diagnose.py --run runs/transfer_cube/bikc_plus/sweep evaluate.eps=0.1 --json out.json
+
+For the keypose predictor: per-arm L2 error of random samples (the paper's sampling) and of the
+deterministic sample, the spread of random samples around their mean, and the fraction of samples
+within eps by the reach rule. For the trajectory generator: the action error of random and
+deterministic chunks and the spread of random chunks. For the labels: replaying each demonstration's
+own joint states, how often the reach rule fires within a few steps of a sub-stage's start, or never.
+Held-out episodes are the run's validation episodes (train.val_episodes, the last ones of the dataset).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from bikc.cli.common import plugin_dirs, run_main, setup_logging
+
+
+def _fmt(d: dict | None, keys: list[str]) -> str:
+    return "–" if d is None else " / ".join(f"{d[k]:.3f}" for k in keys)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(prog="diagnose.py", description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", type=Path, required=True, help="a run folder (config.yaml and checkpoints)")
+    p.add_argument("--draws", type=int, default=8, help="random samples per observation (default 8)")
+    p.add_argument("--stride", type=int, default=4, help="use every n-th step of the held-out episodes (default 4)")
+    p.add_argument("--early", type=int, default=5, help="'fires early' means within this many steps of a sub-stage's start")
+    p.add_argument("--split", choices=["val", "train"], default="val",
+                   help="diagnose on the held-out episodes (default) or on the training episodes (over-fitting shows as a gap)")
+    p.add_argument("--json", type=Path, help="also write the figures as JSON here (default <run>/diagnose.json)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides (evaluate.eps, evaluate.checkpoint, ...)")
+    args = p.parse_args()
+    setup_logging()
+    from bikc.config import load_config, raw_plugins
+    from bikc.data.datamodule import episode_keys, split_keys
+    from bikc.data.shards import read_episodes
+    from bikc.data.sidecar import read_sidecar
+    from bikc.diagnose import keypose_diagnostics, label_replay, trajectory_diagnostics
+    from bikc.errors import BikcError
+    from bikc.keyposes.label import validate_section
+    from bikc.pipeline import dataset_dir
+    from bikc.plugins import load_plugins
+    from bikc.policy.load import checkpoint_plugins, find_checkpoint, load_module
+    from bikc.registry import to_container
+
+    config = args.run / "config.yaml"
+    if not config.is_file():
+        raise BikcError(f"{args.run} is not a run folder (no config.yaml)")
+    modules, dirs = raw_plugins(config, args.overrides)
+    cfg = load_config(config, args.overrides)
+    ev = to_container(cfg.evaluate)
+    def trained(level: str):
+        try:
+            return find_checkpoint(args.run / level, ev["checkpoint"])
+        except BikcError:
+            print(f"{level}: not trained in this run (no checkpoint); skipped")
+            return None
+
+    traj_ckpt = trained("trajectory")
+    kp_ckpt = trained("keypose_predictor") if cfg.trajectory.keypose != "none" else None
+    if traj_ckpt is None and kp_ckpt is None:
+        raise BikcError(f"{args.run} has no trained model yet (run tools/fit.py first)")
+    ckpts = [c for c in (traj_ckpt, kp_ckpt) if c is not None]
+    load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *(m for c in ckpts for m in checkpoint_plugins(c))])))
+    folder = dataset_dir(cfg)
+    train_keys, val_keys = split_keys(episode_keys(folder), cfg.train.val_episodes)
+    chosen = val_keys if args.split == "val" else train_keys[: len(val_keys)]
+    held_out = [ep for ep in read_episodes(folder) if ep.key in set(chosen)]
+    labels_name = validate_section(to_container(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
+    labels = read_sidecar(folder, labels_name)["episodes"] if labels_name else None
+    eps = float(ev["eps"])
+    report: dict = {"run": str(args.run), "split": args.split, "episodes": chosen, "eps": eps}
+    what = "held-out" if args.split == "val" else "training"
+    print(f"run {args.run}: {len(held_out)} {what} episodes, every {args.stride}th step, eps {eps}")
+    if kp_ckpt is not None:
+        predictor = load_module(kp_ckpt, ema=ev.get("ema", True))
+        kd = keypose_diagnostics(predictor, held_out, labels, str(folder), labels_name, eps, draws=args.draws,
+                                 stride=args.stride, mode_threshold=float(ev["mode_threshold"]))
+        report["keypose_predictor"] = kd
+        r, d = kd["random"], kd.get("deterministic")
+        print("keypose predictor (left / right arm, L2 over 7 joint values):")
+        print(f"  random samples        error {_fmt(r, ['l2_left', 'l2_right'])}   spread {_fmt(r, ['spread_left', 'spread_right'])}"
+              f"   within eps {_fmt(r, ['within_eps_left', 'within_eps_right'])}   by the reach rule {r['within_eps_rule']:.3f}")
+        if d:
+            print(f"  deterministic sample  error {_fmt(d, ['l2_left', 'l2_right'])}"
+                  f"   within eps {_fmt(d, ['within_eps_left', 'within_eps_right'])}   by the reach rule {d['within_eps_rule']:.3f}")
+        print(f"  mode accuracy {kd['mode_accuracy']:.3f}")
+    if traj_ckpt is not None:
+        generator = load_module(traj_ckpt, ema=ev.get("ema", True))
+        td = trajectory_diagnostics(generator, held_out, labels, str(folder), labels_name, draws=max(2, args.draws // 2),
+                                    stride=args.stride)
+        report["trajectory"] = td
+        r, d = td["random"], td.get("deterministic")
+        print("trajectory generator (against the demonstrated chunks):")
+        print(f"  random chunks         action MSE {r['action_mse']:.5f}   |first action error| {r['first_action_abs']:.4f}"
+              f"   spread (std) {r['spread_std']:.4f}")
+        if d:
+            print(f"  deterministic chunk   action MSE {d['action_mse']:.5f}   |first action error| {d['first_action_abs']:.4f}")
+    if labels is not None:
+        eps_all = read_episodes(folder)
+        lr = label_replay(list(eps_all), labels, eps, early=args.early)
+        report["labels"] = lr
+        print(f"labels replayed on the demonstrations' own joint states ({lr['episodes']} episodes, {lr['substages']} sub-stages):")
+        print(f"  the reach rule fires within {lr['early_steps']} steps of a sub-stage's start in {lr['fires_early']}, "
+              f"never in {lr['never_fires']}; median (fire step - keypose step) {lr['fire_minus_keypose_step_median']}")
+        print(f"  median (fire step - keypose step) per keypose: {lr['fire_minus_keypose_step_by_keypose']}")
+        print(f"  keyposes per episode: {lr['keyposes_per_episode']}")
+    out = args.json or args.run / ("diagnose.json" if args.split == "val" else "diagnose_train.json")
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"figures: {out}")
+    return 0
+
+
+
+def cli() -> None:
+    """The console script's entry point."""
+    run_main(main)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,87 @@
+"""Evaluate trained checkpoints in closed loop and print the results table.
+
+Examples:
+  python tools/eval.py --run runs/transfer_cube/bikc_plus/20261214-160000
+  python tools/eval.py --run runs/transfer_cube/cp/20261214-160000 evaluate.episodes=20 evaluate.seeds=1
+  python tools/eval.py --run runs/transfer_cube/act/20261214-160000 evaluate.execution=chunk
+  python tools/eval.py --run runs/transfer_cube/cp/20261214-160000 evaluate.seed_offset=5000 evaluate.seeds=3
+  python tools/eval.py --run runs/transfer_cube/bikc_plus/20261214-160000 --sampling steps=2
+  python tools/eval.py --trajectory path/to/trajectory.ckpt --keypose path/to/keypose.ckpt --config configs/state/bikc_plus.yaml
+
+The run's saved config.yaml supplies the task and the evaluation settings (override them as key=value);
+plugins that the config or the checkpoints name are loaded first. Results go to <out>/results.json and
+results.md (default <run>/evals/<time>/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from bikc.cli.common import plugin_dirs, run_main, setup_logging
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(prog="eval.py", description=__doc__.split("\n\n")[0], epilog=__doc__.split("\n\n", 1)[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", type=Path, help="a run folder (its config.yaml and checkpoints)")
+    p.add_argument("--config", type=Path, help="a config (with --trajectory): task and evaluation settings")
+    p.add_argument("--trajectory", type=Path, help="trajectory generator checkpoint (default: the run's)")
+    p.add_argument("--keypose", type=Path, help="keypose predictor checkpoint (hierarchical policies; default: the run's)")
+    p.add_argument("--sampling", action="append", default=[], metavar="KEY=VALUE", help="trajectory head sampling setting (repeatable)")
+    p.add_argument("--keypose-sampling", action="append", default=[], metavar="KEY=VALUE", help="keypose head sampling setting")
+    p.add_argument("--out", type=Path, help="output folder (default <run>/evals/<time>)")
+    p.add_argument("--label", help="name of this evaluation in tables (default: the method)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides of the config (evaluate.*, trajectory.n_action_steps, task.*)")
+    args = p.parse_intermixed_args()  # key=value overrides may come before or after the options
+    if (args.run is None) == (args.config is None):
+        p.error("give --run RUN_FOLDER, or --config CONFIG with --trajectory CKPT")
+    setup_logging()
+    import json
+
+    from omegaconf import OmegaConf
+
+    from bikc.config import apply_overrides, load_config, raw_plugins, read_config
+    from bikc.errors import BikcError
+    from bikc.files import atomic_write_text
+    from bikc.pipeline import evaluate_run
+    from bikc.plugins import load_plugins
+    from bikc.policy.load import checkpoint_plugins, find_checkpoint
+    from bikc.results import TABLE_NOTE, markdown_table
+
+    config = args.config or args.run / "config.yaml"
+    overrides = list(args.overrides)
+    modules, dirs = raw_plugins(config, overrides)
+    traj, kp = args.trajectory, args.keypose
+    if args.run is not None:
+        # evaluate.checkpoint=best on the command line counts before the config is validated
+        which = OmegaConf.select(apply_overrides(read_config(config), overrides), "evaluate.checkpoint", default="last")
+        traj = traj or find_checkpoint(args.run / "trajectory", which)
+        if kp is None and (args.run / "keypose_predictor").is_dir():
+            kp = find_checkpoint(args.run / "keypose_predictor", which)
+    if traj is None:
+        raise BikcError("give --trajectory CKPT (or --run RUN_FOLDER)")
+    ckpt_mods = checkpoint_plugins(traj) + (checkpoint_plugins(kp) if kp else [])
+    load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *ckpt_mods])))
+    cfg = load_config(config, overrides)
+    out = args.out or (args.run or Path("runs") / "evals") / "evals" / time.strftime("%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    label = args.label or cfg.method
+    results = evaluate_run(cfg, out, traj, kp, run_dir=args.run, label=label, sampling=args.sampling,
+                           keypose_sampling=args.keypose_sampling)
+    table = markdown_table([{"method": label, "results": results}])
+    atomic_write_text(out / "results.md", f"# {label} on {cfg.task.name}\n\n" + table + "\n" + TABLE_NOTE)
+    print(table, end="")
+    print(f"results: {out / 'results.json'}")
+    print(json.dumps({"overall": results["aggregate"]["overall"]["mean"], "latency_ms": results["aggregate"]["latency_ms"]["mean"]}))
+    return 0
+
+
+def cli() -> None:
+    """The console script's entry point."""
+    run_main(main)
+
+
+if __name__ == "__main__":
+    cli()
