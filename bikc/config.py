@@ -114,9 +114,9 @@ class TrajectorySection:
     # would switch on the demonstration itself, so the generator is trained on the (state, next keypose)
     # pairs the controller gives it after an early switch (beyond the paper).
     switch_eps: float | None = None
-    # With switch_eps: "label" pads the chunks at the labelled keypose step (the generator keeps closing
-    # in on the keypose up to the switch); "reach" pads them at the switch itself.
-    switch_pad: Literal["label", "reach"] = "label"
+    # With switch_eps: "reach" pads the chunks at the switch itself; "label" pads them at the labelled
+    # keypose step (the generator keeps closing in on the keypose up to the switch).
+    switch_pad: Literal["label", "reach"] = "reach"
 
     def __post_init__(self) -> None:
         if self.max_steps is not None and self.max_steps < 1:

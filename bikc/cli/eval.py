@@ -65,7 +65,7 @@ def main() -> int:
     ckpt_mods = checkpoint_plugins(traj) + (checkpoint_plugins(kp) if kp else [])
     load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *ckpt_mods])))
     cfg = load_config(config, overrides)
-    out = args.out or (args.run or Path("runs") / "evals") / "evals" / time.strftime("%Y%m%d-%H%M%S")
+    out = args.out or (args.run / "evals" if args.run else Path("runs") / "evals") / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     label = args.label or cfg.method
     results = evaluate_run(cfg, out, traj, kp, run_dir=args.run, label=label, sampling=args.sampling,

@@ -48,7 +48,7 @@ class DataSpec:
     # trajectory samples: None = sub-stages bounded by the labelled keypose steps (the paper); a number =
     # bounded where Algorithm 1's reach test with this eps would switch on the demonstration itself
     switch_eps: float | None = None
-    switch_pad: Literal["label", "reach"] = "label"  # chunks padded at the labelled step or at the switch
+    switch_pad: Literal["label", "reach"] = "reach"  # chunks padded at the switch or at the labelled step
 
 
 def episode_keys(folder: str | Path) -> list[str]:

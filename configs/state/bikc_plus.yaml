@@ -70,6 +70,13 @@ trajectory:
   # deviation, measured: the demonstrations are near-deterministic, and a chain of 10 intervals keeps the
   # one-step samples far tighter than one of 160 at this budget; s1: 160 is the paper's).
   head: {name: consistency, sigma_min: 0.002, sigma_max: 80.0, sigma_data: 0.5, huber_c: 0.0064, s0: 10, s1: 10, sample_sigmas: []}
+  # Beyond the paper (deployment is still Algorithm 1): the generator's sub-stages end where the reach test
+  # (observed joints, per arm, eps = evaluate.eps) fires on the demonstration itself, not at the labelled
+  # keypose step (6-10 steps later), so it is trained on the (state, next keypose) pairs it meets right
+  # after a switch. Measured on tuning seeds (Transfer, 100 rollouts, training seeds 0 / 1): 32 / 63% ->
+  # 47 / 75% (38 / 68% with chunks padded at the labelled step: switch_pad: label). null: the paper's.
+  switch_eps: 0.06
+  switch_pad: reach
 
 train:
   batch_size: 64

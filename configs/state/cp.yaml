@@ -9,5 +9,6 @@ keyposes: null
 keypose_predictor: null
 trajectory:
   keypose: none          # a flat policy: no keypose condition
+  switch_eps: null       # no keyposes, no sub-stages
   max_steps: null        # train.max_steps (6000)
   network: {name: mlp, input_gain: false}
