@@ -1,4 +1,4 @@
-# Two commands on a fresh machine: `make fit` and `make test`.
+# Two commands on a fresh machine: `make fit` and `make test-all` (`make test`: the quick suite).
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -9,7 +9,7 @@ ARGS ?=
 # The local CPU build of torch (no multi-GB CUDA download); skipped quietly where it does not exist.
 TORCH_CPU ?= torch==2.13.0
 
-.PHONY: fit test lint install install-dev clean-venv
+.PHONY: fit test test-all lint install install-dev clean-venv
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -33,7 +33,13 @@ install-dev: $(VENV)/.installed-dev
 fit: $(VENV)/.installed
 	$(BIN)/python tools/fit.py --config $(CONFIG) $(ARGS)
 
+# The quick loop: everything but the tests marked slow (end-to-end runs, killed processes, DDP).
 test: $(VENV)/.installed-dev
+	$(BIN)/python -m ruff check .
+	$(BIN)/python -m pytest -q -m "not slow" $(ARGS)
+
+# The whole suite (what CI runs, through .ci/run).
+test-all: $(VENV)/.installed-dev
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest -q $(ARGS)
 

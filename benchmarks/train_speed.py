@@ -26,14 +26,15 @@ def steps_per_second(model_section: dict, state_dim: int, steps: int, batch: int
     import torch
 
     from bikc.models.trajectory_generator import TrajectoryGenerator
+    from bikc.robot import JOINTS
 
-    spec = {"state_dim": state_dim, "obs_horizon": model_section.get("obs_horizon", 2), "cameras": [], "image_shape": (0, 0)}
-    stats = {k: ([-1.0] * d, [1.0] * d) for k, d in (("state", state_dim), ("action", 14), ("keypose", 14))}
-    m = TrajectoryGenerator(model_section, spec, stats, {"max_steps": 6000})
+    stats = {k: ([-1.0] * d, [1.0] * d) for k, d in (("state", state_dim), ("action", JOINTS), ("keypose", JOINTS))}
+    spec = {"state_dim": state_dim, "obs_horizon": 2, "cameras": [], "image_shape": (0, 0)}
+    m = TrajectoryGenerator(model_section, {**spec, "obs_horizon": model_section["obs_horizon"]}, stats, {"max_steps": 6000})
     opt = torch.optim.AdamW(m.parameters(), 1e-4)
-    h = model_section.get("horizon", 16)
-    b = {"state": torch.randn(batch, spec["obs_horizon"], state_dim), "action": torch.rand(batch, h, 14) * 2 - 1,
-         "keypose_next": torch.rand(batch, 14) * 2 - 1}
+    h, ho = m.section.horizon, m.section.obs_horizon
+    b = {"state": torch.randn(batch, ho, state_dim), "action": torch.rand(batch, h, JOINTS) * 2 - 1,
+         "keypose_next": torch.rand(batch, JOINTS) * 2 - 1}
     for i in range(steps + 3):
         if i == 3:
             tic = time.perf_counter()

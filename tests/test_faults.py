@@ -133,6 +133,7 @@ def test_inf_in_a_recorded_episode_is_refused_before_writing(demos, tmp_path):
     assert not list(tmp_path.glob("shard-*"))
 
 
+@pytest.mark.slow
 def test_a_diverging_training_stops_with_the_step_and_nan_weights_are_not_evaluated(demos, tmp_path):
     root, _ = demos
     out = tool("fit.py", *fit_args(root, "nan", "train.lr=1.0e+12", "train.max_steps=50", "train.val_every_steps=50",
@@ -158,6 +159,7 @@ def test_a_diverging_training_stops_with_the_step_and_nan_weights_are_not_evalua
     clean_error(out, "non-finite weights", str(bad))
 
 
+@pytest.mark.slow
 def test_eval_honours_checkpoint_best_from_the_command_line(demos, tmp_path):
     root, _ = demos
     out = tool("fit.py", *fit_args(root, "best", "train.max_steps=4", "train.val_every_steps=2", config="configs/state/cp.yaml"))
@@ -213,6 +215,7 @@ def _weights(run: Path, level: str) -> dict[str, torch.Tensor]:
     return torch.load(run / level / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"]
 
 
+@pytest.mark.slow
 def test_a_fit_killed_and_resumed_ends_bit_identical_to_an_uninterrupted_one(demos):
     root, _ = demos
     steps = ("train.max_steps=240", "train.val_every_steps=120", "stages=[record, label, fit_trajectory]",
@@ -240,6 +243,7 @@ def test_a_fit_killed_and_resumed_ends_bit_identical_to_an_uninterrupted_one(dem
     assert worst == 0.0, f"resumed weights differ from the uninterrupted run by up to {worst}"
 
 
+@pytest.mark.slow
 def test_a_recording_killed_mid_way_resumes_to_the_same_dataset(tmp_path):
     args = ["--task", "transfer_cube", "--episodes", "4", "--cameras", "none", "--episodes-per-shard", "1", "--workers", "1"]
     straight = tool("record_demos.py", *args, "--out", str(tmp_path / "a"))
@@ -303,6 +307,7 @@ def test_a_manifest_without_shards_is_a_clear_error(tmp_path):
     clean_error(out, "no valid 'shards' list")
 
 
+@pytest.mark.slow
 def test_a_truncated_last_checkpoint_is_noticed_and_the_best_one_used(demos, tmp_path):
     root, _ = demos
     args = fit_args(root, "trunc_ckpt", "train.max_steps=4", "train.val_every_steps=2", config="configs/state/cp.yaml")
@@ -330,6 +335,7 @@ def test_imported_data_without_object_state_is_refused_before_training(demos, tm
     clean_error(out, "has no object state", "use_object_state=false")
 
 
+@pytest.mark.slow
 def test_a_missing_plugin_head_names_the_plugin_the_checkpoint_needs(demos, tmp_path):
     root, _ = demos
     out = tool("fit.py", *fit_args(root, "flow", "train.max_steps=2", "train.val_every_steps=2", "stages=[record, fit_trajectory]",

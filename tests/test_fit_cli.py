@@ -6,6 +6,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -35,6 +37,7 @@ def test_evaluate_without_checkpoints_fails_clearly_after_saving_config(tmp_path
     assert (tmp_path / "transfer_cube" / "bikc_plus" / "r1" / "config.yaml").is_file()
 
 
+@pytest.mark.slow
 def test_record_and_label_stages_run_then_skip(tmp_path):
     common = (
         "--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
@@ -123,6 +126,7 @@ TINY_STATE = (
 )
 
 
+@pytest.mark.slow
 def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     common = ("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
               "run.name=e2e", "data.episodes=3", "data.workers=1", *TINY_STATE, "keypose_predictor.max_steps=4",
@@ -197,6 +201,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert (tmp_path / "cmp" / "table.md").is_file() and (tmp_path / "cmp" / "table_transfer_cube.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_end_to_end_tiny_image_config(tmp_path):
     """Images from the top camera at 32x40, a narrow ResNet-18, one short epoch, 2 rollouts."""
     enc = "{name: resnet18, width: 8, feature_dim: 16, crop_ratio: 0.9}"

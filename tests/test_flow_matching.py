@@ -26,7 +26,7 @@ class ExactVelocity(torch.nn.Module):
 
 def make(steps: int, c: torch.Tensor):
     entry, cfg = HEADS.validate({"name": "flow_matching", "steps": steps, "clip_sample": False})
-    return entry.cls(cfg, net=ExactVelocity(c, cfg.time_scale), sample_shape=(3, 2))
+    return entry.cls(cfg, net=ExactVelocity(c, cfg.time_scale), sample_shape=(3, 2), cond_dim=1, total_steps=1)
 
 
 @pytest.mark.parametrize("steps", [1, 2, 4])
@@ -45,7 +45,7 @@ def test_loss_is_zero_for_the_exact_field_and_nfe_follows_the_config():
     head = make(4, c)
     loss, logs = head.loss(c.expand(8, 3, 2).clone(), torch.zeros(8, 1))
     assert float(loss) < 1e-8 and "velocity_mse" in logs
-    head.cfg = dataclasses.replace(head.cfg, steps=2)  # what tools/eval.py --sampling steps=2 does
-    assert head.nfe == 2
+    head.configure_sampling(steps=2)  # what tools/eval.py --sampling steps=2 does
+    assert head.nfe == 2 and head.cfg.steps == 2
     with pytest.raises(ValueError, match="steps must be >= 1"):
         dataclasses.replace(head.cfg, steps=0)

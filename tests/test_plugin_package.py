@@ -15,6 +15,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_installed_package_registers_an_encoder_selected_by_name(tmp_path):
     pytest.importorskip("setuptools")  # the package's build backend, used offline (--no-build-isolation)
     target = tmp_path / "site"

@@ -5,6 +5,8 @@ is predicted and which joint state is observed; the controllers themselves are t
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -12,6 +14,7 @@ import torch
 from bikc.policy import ChunkPolicy, HierarchicalPolicy, TemporalEnsemblePolicy, keypose_reached
 
 HP = {"model": {"obs_horizon": 2, "use_object_state": False}, "obs_spec": {"cameras": []}}
+SECTION = SimpleNamespace(obs_horizon=2, use_object_state=False)  # what a policy reads of a module's config section
 
 
 class ScriptedPredictor(torch.nn.Module):
@@ -20,7 +23,7 @@ class ScriptedPredictor(torch.nn.Module):
 
     def __init__(self, targets: np.ndarray, modes: list[int]) -> None:
         super().__init__()
-        self.hparams = HP
+        self.hparams, self.section = HP, SECTION
         self.targets, self.modes = targets, modes
         self.calls: list[int] = []  # batch sizes
         self.k_cur_seen: list[np.ndarray] = []
@@ -48,7 +51,7 @@ class ScriptedGenerator(torch.nn.Module):
 
     def __init__(self, use_keypose: bool = True) -> None:
         super().__init__()
-        self.hparams = HP
+        self.hparams, self.section = HP, SECTION
         self.use_keypose = use_keypose
         self.calls: list[int] = []
 

@@ -24,6 +24,7 @@ class BadShapePolicy(HoldPolicy):
         return np.zeros((obs["qpos"].shape[0], 13))
 
 
+@pytest.mark.slow
 def test_expert_on_two_seeds_with_two_workers(tmp_path):
     spec = RolloutSpec(task=TASK, seeds=[1_000_000_000, 1_000_000_001], workers=2, batch_size=2, setup=load_builtins,
                        video_first=1, video_dir=str(tmp_path / "videos"), video_resolution=(48, 64))

@@ -16,6 +16,7 @@ GENERATIVE = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(GENERATIVE))
 def test_generative_heads_cover_both_modes(name):
     node, steps = GENERATIVE[name]

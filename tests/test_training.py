@@ -127,6 +127,7 @@ def test_resume_continues_the_step_count_and_ema(shard, tmp_path):
     assert sched.last_epoch == 8  # the schedule continued too
 
 
+@pytest.mark.slow
 def test_two_process_ddp_sees_disjoint_samples(shard, tmp_path):
     out = subprocess.run([sys.executable, str(REPO / "tests/_ddp_script.py"), str(shard), str(tmp_path)],
                          capture_output=True, text=True, timeout=600, cwd=REPO)
