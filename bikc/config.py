@@ -14,8 +14,6 @@ work starts. Overrides:
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from bikc.errors import BikcError, ConfigError
+from bikc.files import atomic_write_text
 from bikc.keyposes.settings import KeyposeSection
 from bikc.registry import (
     ENCODERS,
@@ -40,8 +39,9 @@ from bikc.registry import (
     validate_dataclass,
 )
 
-Stage = Literal["record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report"]
+# The pipeline's stage names in order (what each does: bikc.pipeline.STAGES, which checks it agrees).
 STAGE_ORDER: tuple[str, ...] = ("record", "label", "fit_keypose", "fit_trajectory", "evaluate", "report")
+StageName = Literal[STAGE_ORDER]  # type: ignore[valid-type]
 
 
 def _node(name: str, **fields: Any) -> Any:
@@ -114,9 +114,9 @@ class TrajectorySection:
     # would switch on the demonstration itself, so the generator is trained on the (state, next keypose)
     # pairs the controller gives it after an early switch (beyond the paper).
     switch_eps: float | None = None
-    # With switch_eps: "label" pads the chunks at the labelled keypose step (the generator keeps closing
-    # in on the keypose up to the switch); "reach" pads them at the switch itself.
-    switch_pad: Literal["label", "reach"] = "label"
+    # With switch_eps: "reach" pads the chunks at the switch itself; "label" pads them at the labelled
+    # keypose step (the generator keeps closing in on the keypose up to the switch).
+    switch_pad: Literal["label", "reach"] = "reach"
 
     def __post_init__(self) -> None:
         if self.max_steps is not None and self.max_steps < 1:
@@ -228,8 +228,8 @@ class BikcConfig:
     method: str
     seed: int = 0
     plugins: list[str] = field(default_factory=list)  # extra plugin modules to import
-    plugin_dirs: list[str] = field(default_factory=lambda: ["plugins"])
-    stages: list[Stage] = field(default_factory=lambda: list(STAGE_ORDER))
+    plugin_dirs: list[str] = field(default_factory=list)  # folders of plugin files; one that does not exist is an error
+    stages: list[StageName] = field(default_factory=lambda: list(STAGE_ORDER))
     run: RunSection = field(default_factory=RunSection)
     task: dict[str, Any] = _node("transfer_cube")
     data: DataSection = field(default_factory=DataSection)
@@ -252,6 +252,28 @@ class BikcConfig:
             raise ValueError("a flat policy (trajectory.keypose: none) has no fit_keypose stage; remove it")
         if self.keyposes is None and ("label" in self.stages or uses_keyposes):
             raise ValueError("keyposes is null but the config labels or uses keyposes; give it a keyposes section")
+
+
+# The sections of the whole config that are validated dataclasses: ``section(cfg, name)`` gives them.
+SECTIONS: dict[str, type] = {
+    "run": RunSection,
+    "data": DataSection,
+    "keyposes": KeyposeSection,
+    "keypose_predictor": KeyposePredictorSection,
+    "trajectory": TrajectorySection,
+    "train": TrainSection,
+    "evaluate": EvaluateSection,
+}
+
+
+def section(cfg: DictConfig | dict, name: str) -> Any:
+    """One section of a validated config as its dataclass (every field present, checked again), the
+    value code reads settings from instead of ``.get(key, default)`` on a dict."""
+    node = cfg[name]
+    if node is None:
+        raise ConfigError(f"the config has no {name} section (it is null)")
+    container = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+    return validate_dataclass(SECTIONS[name], container, name, f"the {name} section")
 
 
 # Component nodes inside the whole config, and the registry each one is validated against.
@@ -291,6 +313,40 @@ def read_yaml(path: str | Path, what: str = "config file") -> DictConfig:
     if not isinstance(node, DictConfig):
         raise ConfigError(f"{what} {path} must hold a mapping at the top, got a list")
     return node
+
+
+def read_config(path: str | Path, _seen: tuple[Path, ...] = ()) -> DictConfig:
+    """A run config file with its ``base:`` files merged under it (paths relative to the file; a list
+    merges in order). The file's own values win; a component node (``trajectory.head``, ...) that names
+    another component than its base's replaces the base's node whole, so no stale keys carry over."""
+    path = Path(path)
+    if path.resolve() in _seen:
+        chain = " -> ".join(str(p) for p in (*_seen, path.resolve()))
+        raise ConfigError(f"config {path}: its base files form a loop ({chain})")
+    node = read_yaml(path)
+    base = node.pop("base", None) if "base" in node else None
+    if base is None:
+        return node
+    bases = [base] if isinstance(base, str) else list(base) if OmegaConf.is_list(base) or isinstance(base, list) else None
+    if not bases or not all(isinstance(b, str) for b in bases):
+        raise ConfigError(f"config {path}: 'base' must be a file name or a list of them (relative to {path.parent}), got {base!r}")
+    merged = OmegaConf.create({})
+    for b in bases:
+        merged = _merge_onto(merged, read_config(path.parent / b, (*_seen, path.resolve())))
+    return _merge_onto(merged, node)
+
+
+def _merge_onto(base: DictConfig, top: DictConfig) -> DictConfig:
+    for dotted, _ in COMPONENTS:
+        if dotted.endswith("[]") or dotted == "task":
+            continue  # lists are replaced whole by the merge; every task shares one settings class
+        new, old = OmegaConf.select(top, dotted, default=None), OmegaConf.select(base, dotted, default=None)
+        if isinstance(new, DictConfig) and isinstance(old, DictConfig) and new.get("name", old.get("name")) != old.get("name"):
+            OmegaConf.update(base, dotted, None, merge=False)  # another component: the base's node does not apply
+    try:
+        return OmegaConf.merge(base, top)  # type: ignore[return-value]
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"cannot merge a config onto its base: {err}") from None
 
 
 def parse_override(text: str) -> tuple[str, Any, bool]:
@@ -364,7 +420,9 @@ def validate_component(registry: Registry, node: Any, where: str) -> dict[str, A
 
 def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     """Validate a whole config (after overrides); return it resolved, with defaults filled in."""
-    import bikc.builtins  # noqa: F401  - built-in components register themselves on import
+    from bikc.plugins import load_builtins
+
+    load_builtins()  # the built-in components register themselves on import
     try:
         container = OmegaConf.to_container(raw, resolve=True) if isinstance(raw, DictConfig) else dict(raw)
     except OmegaConfBaseException as err:
@@ -389,7 +447,7 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
 
 def load_config(path: str | Path, overrides: Sequence[str] = ()) -> DictConfig:
     """Read ``path``, apply ``overrides`` and validate the whole config. Raises ConfigError."""
-    raw = read_yaml(path)
+    raw = read_config(path)
     apply_overrides(raw, overrides)
     return validate(raw, source=str(path))
 
@@ -397,9 +455,9 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> DictConfig:
 def raw_plugins(path: str | Path, overrides: Sequence[str] = ()) -> tuple[list[str], list[str]]:
     """The ``plugins`` and ``plugin_dirs`` lists of a config before validation: plugins must be loaded
     first, since they may register components the config names."""
-    raw = apply_overrides(read_yaml(path), overrides)
+    raw = apply_overrides(read_config(path), overrides)
     mods = raw.get("plugins", []) or []
-    dirs = raw.get("plugin_dirs", ["plugins"]) or []
+    dirs = raw.get("plugin_dirs", []) or []
     for name, val in (("plugins", mods), ("plugin_dirs", dirs)):
         if not OmegaConf.is_list(val) and not isinstance(val, list):
             raise ConfigError(f"{path}: '{name}' must be a list of strings, got {val!r}")
@@ -408,11 +466,13 @@ def raw_plugins(path: str | Path, overrides: Sequence[str] = ()) -> tuple[list[s
 
 def validate_fragment(path: str | Path) -> dict[str, Any]:
     """Validate a fragment file under configs/<kind>/ against the registry of that kind."""
-    import bikc.builtins  # noqa: F401
+    from bikc.plugins import load_builtins
+
+    load_builtins()
     path = Path(path)
     kind = path.parent.name
     if kind in SECTION_FRAGMENTS:
-        from bikc.keyposes.label import validate_section
+        from bikc.keyposes.settings import validate_section
 
         node = OmegaConf.to_container(read_yaml(path, "fragment file"))
         try:
@@ -428,24 +488,6 @@ def validate_fragment(path: str | Path) -> dict[str, Any]:
 
 
 # -- saving -------------------------------------------------------------------------------------
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def save_config(cfg: DictConfig, run_dir: str | Path) -> Path:
     """Save the resolved config as ``<run_dir>/config.yaml``."""
     return atomic_write_text(Path(run_dir) / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))

@@ -6,6 +6,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -35,6 +37,7 @@ def test_evaluate_without_checkpoints_fails_clearly_after_saving_config(tmp_path
     assert (tmp_path / "transfer_cube" / "bikc_plus" / "r1" / "config.yaml").is_file()
 
 
+@pytest.mark.slow
 def test_record_and_label_stages_run_then_skip(tmp_path):
     common = (
         "--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
@@ -61,8 +64,21 @@ def test_print_config_and_list():
     assert "name: ddpm" in out.stdout
     out = fit("--list")
     assert out.returncode == 0 and "consistency" in out.stdout and "sigma_max: float = 80.0" in out.stdout
-    out = subprocess.run([sys.executable, "tools/registry.py"], cwd=REPO, capture_output=True, text=True)
-    assert out.returncode == 0 and "heads (" in out.stdout
+    assert "heads (" in out.stdout
+
+
+def test_console_scripts_and_one_command_line_grammar(tmp_path):
+    """The installed entry points run the same tools as ``python tools/<x>.py``; every tool takes its
+    key=value overrides before or after its options."""
+    bindir = Path(sys.executable).parent
+    for script in ("bikc-fit", "bikc-eval", "bikc-record", "bikc-label", "bikc-compare", "bikc-diagnose"):
+        assert (bindir / script).is_file(), f"{script} is not installed next to {sys.executable} (pip install -e .)"
+    out = subprocess.run([str(bindir / "bikc-fit"), "--list"], cwd=REPO, capture_output=True, text=True)
+    assert out.returncode == 0 and "heads (" in out.stdout, out.stderr
+    # an override after an option: parsed, then refused for the missing run folder (not "unrecognized arguments")
+    out = subprocess.run([sys.executable, "tools/eval.py", "--run", str(tmp_path / "none"), "--label", "x", "evaluate.videos=0"],
+                         cwd=REPO, capture_output=True, text=True)
+    assert "unrecognized arguments" not in out.stderr and out.returncode == 2 and "none" in out.stderr, out.stderr
 
 
 def test_help_documents_options():
@@ -110,6 +126,7 @@ TINY_STATE = (
 )
 
 
+@pytest.mark.slow
 def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     common = ("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
               "run.name=e2e", "data.episodes=3", "data.workers=1", *TINY_STATE, "keypose_predictor.max_steps=4",
@@ -132,7 +149,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert all(e["seed"] >= 1_000_000_000 for e in res["episodes"])  # evaluation seeds, never demo seeds
     assert a["stages"]["grasp"]["mean"] >= a["stages"]["lift"]["mean"] >= a["stages"]["transfer"]["mean"]  # cumulative
     assert len(a["overall_ci95"]) == 2 and a["overall_ci95"][0] <= a["overall"]["mean"] <= a["overall_ci95"][1]
-    assert (run / "eval" / "videos").glob("*.mp4") and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
+    assert list((run / "eval" / "videos").glob("*.mp4")) and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
     md = (run / "results.md").read_text()
     assert "| bikc_plus |" in md and "overall (%)" in md and list((run / "report").glob("keyposes_*.png"))
     assert "overall (%)" in out.stdout  # the table is printed
@@ -184,6 +201,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert (tmp_path / "cmp" / "table.md").is_file() and (tmp_path / "cmp" / "table_transfer_cube.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_end_to_end_tiny_image_config(tmp_path):
     """Images from the top camera at 32x40, a narrow ResNet-18, one short epoch, 2 rollouts."""
     enc = "{name: resnet18, width: 8, feature_dim: 16, crop_ratio: 0.9}"

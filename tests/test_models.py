@@ -13,7 +13,8 @@ from bikc.models.encoders.base import ObsSpec
 from bikc.models.heads.consistency import ConsistencyConfig, ConsistencyHead, curriculum_steps, karras_sigmas
 from bikc.models.heads.cvae import kl_to_standard_normal
 from bikc.models.heads.ddpm import DDPMConfig, DDPMHead, squared_cosine_betas
-from bikc.registry import ENCODERS, HEADS, NETWORKS, load_plugins
+from bikc.plugins import load_plugins
+from bikc.registry import ENCODERS, HEADS, NETWORKS
 
 load_plugins(["plugins"], entry_points=True)  # plugins take the same contract tests
 SHAPE = (4, 3)
@@ -34,8 +35,7 @@ def test_head_contract(name):
     loss, logs = head.loss(x0, cond, step=10)
     assert loss.ndim == 0 and torch.isfinite(loss) and isinstance(logs, dict)
     loss.backward()
-    grads = [p.grad for p in head.parameters() if p.requires_grad and p.grad is not None]
-    assert grads and all(torch.isfinite(g).all() for g in grads)
+    _check_gradients(head)
     assert isinstance(head.nfe, int) and head.nfe >= 1
     head.eval()
     a = head.sample(cond, generator=torch.Generator().manual_seed(3))
@@ -58,6 +58,20 @@ def test_network_contract(name, T):
     out = net(x, torch.rand(2) * 10, torch.randn(2, 20))
     assert out.shape == (2, T, 14) and torch.isfinite(out).all()
     out.sum().backward()
+    _check_gradients(net, x)
+
+
+def _check_gradients(module: torch.nn.Module, *inputs: torch.Tensor) -> None:
+    """After a backward pass: every trainable parameter got a finite gradient, most of them non-zero,
+    and each input that requires grad got one (the output depends on it)."""
+    params = [(n, p) for n, p in module.named_parameters() if p.requires_grad]
+    missing = [n for n, p in params if p.grad is None]
+    assert not missing, f"parameters without a gradient: {missing[:5]}"
+    assert all(torch.isfinite(p.grad).all() for _, p in params)
+    nonzero = sum(bool(p.grad.abs().sum() > 0) for _, p in params)
+    assert nonzero >= 0.5 * len(params), f"only {nonzero} of {len(params)} parameters got a non-zero gradient"
+    for x in inputs:
+        assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
 @pytest.mark.parametrize("variant", [{"conditioning": "film"}, {"conditioning": "concat"}, {"conditioning": "concat", "input_gain": True},
@@ -92,6 +106,7 @@ def test_encoder_contract(name):
     feat = enc(obs)
     assert feat.shape == (3, enc.out_dim) and torch.isfinite(feat).all()
     feat.sum().backward()
+    _check_gradients(enc)
     enc.eval()
     torch.testing.assert_close(enc(obs), enc(obs))  # evaluation (centre crop) is deterministic
     twin = ENCODERS.build(node, spec=spec)
@@ -107,7 +122,7 @@ def test_resnet_has_groupnorm_and_no_batchnorm():
 
 
 def test_consistency_boundary_condition_and_scalings():
-    head = ConsistencyHead(ConsistencyConfig(), net=torch.nn.Identity(), sample_shape=(1, 2))
+    head = ConsistencyHead(ConsistencyConfig(), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=100)
     c_skip, c_out, _ = head.scalings(torch.tensor([0.002, 80.0], dtype=torch.float64))
     assert c_skip[0].item() == pytest.approx(1.0) and c_out[0].item() == pytest.approx(0.0, abs=1e-12)
     assert c_skip[1].item() == pytest.approx(0.25 / ((80 - 0.002) ** 2 + 0.25))
@@ -131,7 +146,7 @@ def test_consistency_loss_weighting_and_pseudo_huber():
         def forward(self, x, t, cond):
             return torch.zeros_like(x)
 
-    head = ConsistencyHead(ConsistencyConfig(s0=2, s1=2), net=Zero(), sample_shape=(1, 2), total_steps=10)
+    head = ConsistencyHead(ConsistencyConfig(s0=2, s1=2), net=Zero(), sample_shape=(1, 2), cond_dim=1, total_steps=10)
     torch.manual_seed(0)
     x0 = torch.full((1, 1, 2), 0.3)
     loss, _ = head.loss(x0, torch.zeros(1, 1), step=0)  # N = 3 scales
@@ -149,13 +164,33 @@ def test_consistency_loss_weighting_and_pseudo_huber():
 def test_ddpm_schedule_and_noising_identity():
     betas = squared_cosine_betas(100)
     assert betas.max() <= 0.999 and (betas > 0).all()
-    head = DDPMHead(DDPMConfig(), net=torch.nn.Identity(), sample_shape=(1, 2))
+    head = DDPMHead(DDPMConfig(), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=100)
     x0, eps = torch.randn(3, 1, 2), torch.randn(3, 1, 2)
     t = torch.tensor([0, 50, 99])
     abar = torch.cumprod(1 - betas, 0).float()[t].view(-1, 1, 1)
     torch.testing.assert_close(head.q_sample(x0, t, eps), abar.sqrt() * x0 + (1 - abar).sqrt() * eps)
-    assert DDPMHead(DDPMConfig(sampler="ddpm"), net=torch.nn.Identity(), sample_shape=(1, 2)).nfe == 100
+    assert DDPMHead(DDPMConfig(sampler="ddpm"), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=100).nfe == 100
     assert head.nfe == 10
+    head.configure_sampling(num_inference_steps=5)  # nfe follows the config (tools/eval.py --sampling)
+    assert head.nfe == 5 and head.cfg.num_inference_steps == 5
+    with pytest.raises(ValueError, match="num_inference_steps"):
+        head.configure_sampling(num_inference_steps=500)
+    with pytest.raises(KeyError, match="no setting 'steps'"):
+        head.configure_sampling(steps=2)
+
+
+def test_a_head_without_its_contract_cannot_be_built():
+    from bikc.models.heads.base import Head
+
+    class NoNfe(Head):
+        def loss(self, x0, cond, step=None):
+            return x0.sum(), {}
+
+        def sample(self, cond, generator=None):
+            return cond
+
+    with pytest.raises(TypeError, match="nfe"):
+        NoNfe(DDPMConfig(), torch.nn.Identity(), (1, 2), cond_dim=1, total_steps=1)
 
 
 def test_cvae_kl_is_zero_at_the_prior():

@@ -15,6 +15,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_installed_package_registers_an_encoder_selected_by_name(tmp_path):
     pytest.importorskip("setuptools")  # the package's build backend, used offline (--no-build-isolation)
     target = tmp_path / "site"
@@ -30,7 +31,8 @@ def test_installed_package_registers_an_encoder_selected_by_name(tmp_path):
     script = textwrap.dedent(
         """
         import torch
-        from bikc.registry import ENCODERS, load_plugins
+        from bikc.plugins import load_plugins
+        from bikc.registry import ENCODERS
         from bikc.models.trajectory_generator import TrajectoryGenerator
 
         loaded = load_plugins([], entry_points=True)

@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from bikc.data.shards import DataError, Episode, decode_jpeg, read_manifest, read_shard, verify_dataset
 from bikc.reach import reach_boundaries
+from bikc.robot import JOINTS
 
 
 @dataclass
@@ -47,7 +48,7 @@ class DataSpec:
     # trajectory samples: None = sub-stages bounded by the labelled keypose steps (the paper); a number =
     # bounded where Algorithm 1's reach test with this eps would switch on the demonstration itself
     switch_eps: float | None = None
-    switch_pad: Literal["label", "reach"] = "label"  # chunks padded at the labelled step or at the switch
+    switch_pad: Literal["label", "reach"] = "reach"  # chunks padded at the switch or at the labelled step
 
 
 def episode_keys(folder: str | Path) -> list[str]:
@@ -272,38 +273,6 @@ class StateBatchStream(EpisodeStream):
             yield {k: torch.as_tensor(v[idx]) for k, v in arrays.items()}
 
 
-class Normalizer(torch.nn.Module):
-    """Min-max normalization of named fields to [-1, 1], with statistics as buffers (saved in the model)."""
-
-    def __init__(self, stats: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None, dims: dict[str, int] | None = None) -> None:
-        super().__init__()
-        self.names: list[str] = []
-        if stats:
-            for name, (lo, hi) in stats.items():
-                self.add(name, torch.as_tensor(lo, dtype=torch.float32), torch.as_tensor(hi, dtype=torch.float32))
-        elif dims:
-            for name, d in dims.items():
-                self.add(name, torch.full((d,), -1.0), torch.full((d,), 1.0))
-
-    def add(self, name: str, lo: torch.Tensor, hi: torch.Tensor) -> None:
-        self.register_buffer(f"{name}_lo", lo.clone())
-        self.register_buffer(f"{name}_hi", hi.clone())
-        self.names.append(name)
-
-    def _range(self, name: str) -> tuple[torch.Tensor, torch.Tensor]:
-        lo, hi = getattr(self, f"{name}_lo"), getattr(self, f"{name}_hi")
-        span = (hi - lo).clamp_min(1e-4)  # constant dimensions map to 0 instead of dividing by zero
-        return lo, span
-
-    def normalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
-        lo, span = self._range(name)
-        return (x - lo) / span * 2.0 - 1.0
-
-    def unnormalize(self, name: str, x: torch.Tensor) -> torch.Tensor:
-        lo, span = self._range(name)
-        return (x + 1.0) / 2.0 * span + lo
-
-
 class BikcDataModule(L.LightningDataModule):
     """The DataModule shared by the keypose predictor and the trajectory generator."""
 
@@ -330,7 +299,7 @@ class BikcDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if self.prepared:
             return
-        from bikc.keyposes.label import read_sidecar
+        from bikc.data.sidecar import read_sidecar
 
         s = self.spec
         self.train_keys, self.val_keys = split_keys(episode_keys(s.folder), s.val_episodes)
@@ -371,7 +340,7 @@ class BikcDataModule(L.LightningDataModule):
         for k, arrs in acc.items():
             cat = np.concatenate(arrs)
             stats[k] = (cat.min(0).tolist(), cat.max(0).tolist())
-        stats["keypose"] = (stats["state"][0][:14], stats["state"][1][:14])  # keyposes are qpos
+        stats["keypose"] = (stats["state"][0][:JOINTS], stats["state"][1][:JOINTS])  # keyposes are qpos
         meta["state_dim"] = len(stats["state"][0])
         return stats, lengths, meta
 
@@ -404,7 +373,3 @@ class BikcDataModule(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self.val_keys, False, self.val_samples)
-
-    @property
-    def steps_per_epoch(self) -> int:
-        return max(1, math.floor(self.train_samples / self.spec.batch_size))

@@ -33,6 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from bikc.envs.aloha import FPS, first_sustained
+from bikc.robot import JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +57,9 @@ class RolloutSpec:
     video_camera: str = "top"
     video_resolution: tuple[int, int] = (240, 320)
     threads: int | None = None  # torch threads per worker (None: leave torch's default)
-    plugin_dirs: list[str] | None = None  # loaded in each worker before the policy is unpickled
-    plugins: list[str] | None = None
+    # Run first in every worker, before the policy is unpickled and the envs are built: spawned processes
+    # start with empty registries (e.g. bikc.plugins.PluginSet(dirs, modules), or bikc.plugins.load_builtins).
+    setup: Callable[[], Any] | None = None
 
 
 def _stack_obs(obs_list: list[dict[str, Any]], t: np.ndarray, seeds: np.ndarray) -> dict[str, Any]:
@@ -120,8 +122,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
         if not logs_itself:
             call_ms.append((time.perf_counter() - tic) * 1000.0)
             env_infer_s[~done] += call_ms[-1] / 1000.0
-        if action.shape != (n, 14):
-            raise ValueError(f"policy.act must return (B={n}, 14) actions, one per env, got shape {action.shape}")
+        if action.shape != (n, JOINTS):
+            raise ValueError(f"policy.act must return (B={n}, {JOINTS}) actions, one per env, got shape {action.shape}")
         for i in range(n):
             if done[i]:
                 continue
@@ -181,11 +183,15 @@ def _worker(args: tuple[bytes, RolloutSpec, list[int]]) -> tuple[list[dict], lis
     import pickle
 
     blob, spec, seeds = args
-    import bikc.builtins  # noqa: F401  - spawned processes start empty
-    from bikc.registry import TASKS, load_plugins
+    from bikc.errors import BikcError
+    from bikc.registry import TASKS
 
-    if spec.plugin_dirs or spec.plugins:  # a policy built from plugin components unpickles only after them
-        load_plugins(spec.plugin_dirs or [], spec.plugins or [])
+    if spec.setup is not None:  # a policy built from plugin components unpickles only after them
+        spec.setup()
+    name = spec.task.get("name")
+    if name not in TASKS:
+        raise BikcError(f"task '{name}' is not registered in the rollout worker: give RolloutSpec a setup step that "
+                        f"registers it (setup=bikc.plugins.PluginSet(dirs, modules))")
     policy = pickle.loads(blob)
     if spec.threads:
         import torch

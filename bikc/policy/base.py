@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from bikc.robot import JOINTS
+
 
 @dataclass(frozen=True)
 class ModelInputs:
@@ -20,9 +22,8 @@ class ModelInputs:
 
     @classmethod
     def of(cls, module: torch.nn.Module) -> ModelInputs:
-        hp = module.hparams
-        model, spec = hp["model"], hp["obs_spec"]
-        return cls(int(model.get("obs_horizon", 2)), bool(model.get("use_object_state", False)), tuple(spec.get("cameras") or ()))
+        sec = module.section  # its config section, validated when the module was built
+        return cls(sec.obs_horizon, sec.use_object_state, tuple(module.hparams["obs_spec"].get("cameras") or ()))
 
 
 class History:
@@ -82,7 +83,7 @@ class PolicyBase:
 
     def _pop(self, active: np.ndarray) -> np.ndarray:
         """(n, 14): the next queued action of every active env (zeros for the inactive ones)."""
-        out = np.zeros((len(self.queues), 14), dtype=np.float32)
+        out = np.zeros((len(self.queues), JOINTS), dtype=np.float32)
         for i in np.flatnonzero(active):
             out[i] = self.queues[i].popleft()
         return out

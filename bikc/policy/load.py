@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from bikc.config import EvaluateSection
 from bikc.errors import BikcError
+
+log = logging.getLogger("bikc")
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -40,23 +44,69 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 
+def readable(path: Path) -> bool:
+    """Whether a checkpoint file loads (weights only)."""
+    try:
+        read_checkpoint(path)
+    except BikcError:
+        return False
+    return True
+
+
+def find_checkpoint(level_dir: Path, which: str) -> Path:
+    """``last.ckpt`` or the best checkpoint of a fit stage (the one its fit.json names, else the
+    ``best-step=N.ckpt`` in its checkpoints folder). An unreadable ``last.ckpt`` (a crash while it was
+    written) gives way to a readable best checkpoint, with a warning."""
+    import json
+
+    ckpts = level_dir / "checkpoints"
+    fit = level_dir / "fit.json"
+    best = None
+    if fit.is_file():
+        try:
+            named = json.loads(fit.read_text()).get("best")
+        except json.JSONDecodeError:
+            named = None
+        if named:
+            best = Path(named) if Path(named).is_file() else ckpts / Path(named).name  # also after the run folder moved
+    if best is None or not best.is_file():
+        found = sorted(ckpts.glob("best-*.ckpt"), key=lambda p: p.stat().st_mtime) if ckpts.is_dir() else []
+        best = found[-1] if found else None
+    last = ckpts / "last.ckpt"
+    if which == "best":
+        if best is None:
+            raise BikcError(f"no best checkpoint in {ckpts} (evaluate.checkpoint=best): use evaluate.checkpoint=last")
+        return best
+    if not last.is_file():
+        raise BikcError(f"no checkpoint at {last}: run the fit stages first (stages=[..., fit_trajectory, evaluate])")
+    if not readable(last):
+        if best is not None and readable(best):
+            log.warning("%s is unreadable (truncated?); using %s instead", last, best)
+            return best
+        raise BikcError(f"{last} is unreadable (truncated?) and there is no readable best checkpoint beside it: "
+                        f"retrain this level (tools/fit.py --force {'fit_keypose' if level_dir.name == 'keypose_predictor' else 'fit_trajectory'})")
+    return last
+
+
 def load_module(path: str | Path, ema: bool = True, device: str | torch.device = "cpu") -> torch.nn.Module:
     """A KeyposePredictor or TrajectoryGenerator from a Lightning checkpoint, with its EMA weights when
     the checkpoint has them (what validation used), in eval mode."""
-    from bikc.models.keypose_predictor import KeyposePredictor
-    from bikc.models.trajectory_generator import TrajectoryGenerator
+    from bikc.errors import ConfigError, RegistryError
+    from bikc.models.levels import LEVELS, checkpoint_level
 
     ckpt = read_checkpoint(path)
     hp = ckpt.get("hyper_parameters")
-    if not hp or "model" not in hp:
+    if not hp or "model" not in hp or "state_dict" not in ckpt:
         raise BikcError(f"{path} is not a bikc checkpoint (no saved model hyper-parameters)")
-    names = {"keypose_predictor": KeyposePredictor, "trajectory": TrajectoryGenerator}
-    kind = "keypose_predictor" if any(k.startswith("mode_head.") for k in ckpt["state_dict"]) else "trajectory"
-    cls = names[kind]
-    from bikc.errors import RegistryError
+    level = checkpoint_level(ckpt)
+    if level not in LEVELS:
+        raise BikcError(f"{path} records the model level '{level}', which this bikc does not know (known: {', '.join(LEVELS)})")
+    cls = LEVELS[level]
 
     try:
         module = cls(**{k: hp[k] for k in ("model", "obs_spec", "stats", "train", "plugins") if k in hp})
+    except ConfigError as err:  # its saved settings no longer validate
+        raise BikcError(f"{path}: the settings saved in this checkpoint do not validate: {err}") from None
     except RegistryError as err:
         plugins = {k: m for k, m in (hp.get("components") or {}).items() if not m.startswith("bikc.")}
         listed = list(hp.get("plugins") or [])
@@ -78,23 +128,23 @@ def load_module(path: str | Path, ema: bool = True, device: str | torch.device =
     return module.to(device).eval()
 
 
-def build_policy(evaluate: dict[str, Any], trajectory_ckpt: str | Path, keypose_ckpt: str | Path | None, n_action_steps: int,
+def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path, keypose_ckpt: str | Path | None, n_action_steps: int,
                  seed: int = 0):
     """The deployed policy: hierarchical (Algorithm 1) when there is a keypose predictor, else a flat
     policy executing chunks or ACT's temporal ensemble (``evaluate.execution``)."""
     from bikc.policy.flat import ChunkPolicy, TemporalEnsemblePolicy
     from bikc.policy.hierarchical import HierarchicalPolicy
 
-    device = pick_device(evaluate.get("device", "auto"))
-    generator = load_module(trajectory_ckpt, ema=evaluate.get("ema", True))
+    ev = evaluate
+    device = pick_device(ev.device)
+    generator = load_module(trajectory_ckpt, ema=ev.ema)
     if generator.use_keypose:
         if keypose_ckpt is None:
             raise BikcError(f"{trajectory_ckpt} is keypose-conditioned: give the keypose predictor's checkpoint too")
-        predictor = load_module(keypose_ckpt, ema=evaluate.get("ema", True))
-        return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=evaluate["eps"],
-                                  mode_threshold=evaluate["mode_threshold"], reach_on=evaluate.get("reach_on", "qpos"),
-                                  coordination_norm=evaluate.get("coordination_norm", "per_arm"),
-                                  repredict=evaluate.get("repredict", "never"), seed=seed, device=device)
-    if evaluate.get("execution", "chunk") == "temporal_ensemble":
-        return TemporalEnsemblePolicy(generator, m=evaluate.get("ensemble_m", 0.01), seed=seed, device=device)
+        predictor = load_module(keypose_ckpt, ema=ev.ema)
+        return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=ev.eps, mode_threshold=ev.mode_threshold,
+                                  reach_on=ev.reach_on, coordination_norm=ev.coordination_norm, repredict=ev.repredict,
+                                  seed=seed, device=device)
+    if ev.execution == "temporal_ensemble":
+        return TemporalEnsemblePolicy(generator, m=ev.ensemble_m, seed=seed, device=device)
     return ChunkPolicy(generator, n_action_steps=n_action_steps, seed=seed, device=device)
