@@ -118,3 +118,8 @@ def test_import_bikc_loads_no_plugins(repo):
     out = subprocess.run([sys.executable, "-c", code], cwd=repo, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "clean" in out.stdout
+
+
+def test_a_configured_plugin_folder_that_does_not_exist_is_an_error(tmp_path, clean_registries):
+    with pytest.raises(PluginError, match="no_such_folder.*does not exist"):
+        load_plugins([tmp_path / "no_such_folder"], entry_points=False)

@@ -39,27 +39,26 @@ def main() -> int:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides (evaluate.eps, evaluate.checkpoint, ...)")
     args = p.parse_args()
     setup_logging()
-    from bikc.config import load_config, raw_plugins
+    from bikc.config import load_config, raw_plugins, section
     from bikc.data.datamodule import episode_keys, split_keys
     from bikc.data.shards import read_episodes
     from bikc.data.sidecar import read_sidecar
     from bikc.diagnose import keypose_diagnostics, label_replay, trajectory_diagnostics
     from bikc.errors import BikcError
-    from bikc.keyposes.label import validate_section
-    from bikc.pipeline import dataset_dir
+    from bikc.pipeline import dataset_dir, labels_name
     from bikc.plugins import load_plugins
     from bikc.policy.load import checkpoint_plugins, find_checkpoint, load_module
-    from bikc.registry import to_container
 
     config = args.run / "config.yaml"
     if not config.is_file():
         raise BikcError(f"{args.run} is not a run folder (no config.yaml)")
     modules, dirs = raw_plugins(config, args.overrides)
     cfg = load_config(config, args.overrides)
-    ev = to_container(cfg.evaluate)
+    ev = section(cfg, "evaluate")
+
     def trained(level: str):
         try:
-            return find_checkpoint(args.run / level, ev["checkpoint"])
+            return find_checkpoint(args.run / level, ev.checkpoint)
         except BikcError:
             print(f"{level}: not trained in this run (no checkpoint); skipped")
             return None
@@ -74,16 +73,16 @@ def main() -> int:
     train_keys, val_keys = split_keys(episode_keys(folder), cfg.train.val_episodes)
     chosen = val_keys if args.split == "val" else train_keys[: len(val_keys)]
     held_out = [ep for ep in read_episodes(folder) if ep.key in set(chosen)]
-    labels_name = validate_section(to_container(cfg.keyposes)).sidecar_name() if cfg.keyposes is not None else None
-    labels = read_sidecar(folder, labels_name)["episodes"] if labels_name else None
-    eps = float(ev["eps"])
+    sidecar = labels_name(cfg)
+    labels = read_sidecar(folder, sidecar)["episodes"] if sidecar else None
+    eps = ev.eps
     report: dict = {"run": str(args.run), "split": args.split, "episodes": chosen, "eps": eps}
     what = "held-out" if args.split == "val" else "training"
     print(f"run {args.run}: {len(held_out)} {what} episodes, every {args.stride}th step, eps {eps}")
     if kp_ckpt is not None:
-        predictor = load_module(kp_ckpt, ema=ev.get("ema", True))
-        kd = keypose_diagnostics(predictor, held_out, labels, str(folder), labels_name, eps, draws=args.draws,
-                                 stride=args.stride, mode_threshold=float(ev["mode_threshold"]))
+        predictor = load_module(kp_ckpt, ema=ev.ema)
+        kd = keypose_diagnostics(predictor, held_out, labels, str(folder), sidecar, eps, draws=args.draws,
+                                 stride=args.stride, mode_threshold=ev.mode_threshold)
         report["keypose_predictor"] = kd
         r, d = kd["random"], kd.get("deterministic")
         print("keypose predictor (left / right arm, L2 over 7 joint values):")
@@ -94,8 +93,8 @@ def main() -> int:
                   f"   within eps {_fmt(d, ['within_eps_left', 'within_eps_right'])}   by the reach rule {d['within_eps_rule']:.3f}")
         print(f"  mode accuracy {kd['mode_accuracy']:.3f}")
     if traj_ckpt is not None:
-        generator = load_module(traj_ckpt, ema=ev.get("ema", True))
-        td = trajectory_diagnostics(generator, held_out, labels, str(folder), labels_name, draws=max(2, args.draws // 2),
+        generator = load_module(traj_ckpt, ema=ev.ema)
+        td = trajectory_diagnostics(generator, held_out, labels, str(folder), sidecar, draws=max(2, args.draws // 2),
                                     stride=args.stride)
         report["trajectory"] = td
         r, d = td["random"], td.get("deterministic")
