@@ -119,3 +119,7 @@ def test_demo_and_eval_seeds_never_overlap(dataset):
     with pytest.raises(DataError, match="used to record demonstrations"):
         check_seeds_disjoint([0, 5], manifest)
     assert json.dumps(manifest)  # plain JSON
+    tuning = eval_seeds(50, offset=99_999_950, seed_set="tuning")  # the last 50 tuning seeds
+    assert max(tuning) == EVAL_SEED_BASE - 1
+    with pytest.raises(DataError, match="would reach the evaluation seeds"):
+        eval_seeds(50, offset=99_999_951, seed_set="tuning")

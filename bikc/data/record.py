@@ -43,7 +43,11 @@ TUNE_SEED_BASE = 900_000_000
 def eval_seeds(n: int, offset: int = 0, seed_set: str = "evaluation") -> list[int]:
     """The evaluation (or tuning) seeds: disjoint from every demonstration seed by construction."""
     base = EVAL_SEED_BASE if seed_set == "evaluation" else TUNE_SEED_BASE
-    return [base + offset + i for i in range(n)]
+    seeds = [base + offset + i for i in range(n)]
+    if seed_set != "evaluation" and seeds and seeds[-1] >= EVAL_SEED_BASE:
+        raise DataError(f"tuning seeds {seeds[0]}..{seeds[-1]} (evaluate.seed_offset={offset}) would reach the evaluation "
+                        f"seeds from {EVAL_SEED_BASE}: keep seed_offset + rollouts below {EVAL_SEED_BASE - TUNE_SEED_BASE}")
+    return seeds
 
 
 def check_seeds_disjoint(eval_seed_list, manifest: dict[str, Any]) -> None:
