@@ -324,7 +324,7 @@ def read_config(path: str | Path, _seen: tuple[Path, ...] = ()) -> DictConfig:
         chain = " -> ".join(str(p) for p in (*_seen, path.resolve()))
         raise ConfigError(f"config {path}: its base files form a loop ({chain})")
     node = read_yaml(path)
-    base = node.pop("base", None) if "base" in node else None
+    base = node.pop("base", None)
     if base is None:
         return node
     bases = [base] if isinstance(base, str) else list(base) if OmegaConf.is_list(base) or isinstance(base, list) else None

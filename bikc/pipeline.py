@@ -28,11 +28,11 @@ class RunContext:
 
 StageFn = Callable[[RunContext], None]
 
-def plugin_set(cfg: DictConfig):
-    """The plugin loading step of a config, for spawned workers."""
+def plugin_set(cfg: DictConfig, modules: Sequence[str] = ()):
+    """The plugin loading step of a config (plus further plugin ``modules``), for spawned workers."""
     from bikc.plugins import PluginSet, plugin_dirs
 
-    return PluginSet(tuple(str(d) for d in plugin_dirs(cfg.plugin_dirs)), tuple(cfg.plugins))
+    return PluginSet(tuple(str(d) for d in plugin_dirs(cfg.plugin_dirs)), tuple(dict.fromkeys([*cfg.plugins, *modules])))
 
 
 def make_run_dir(cfg: DictConfig) -> Path:
@@ -268,8 +268,7 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
     from tqdm import tqdm
 
     from bikc.data.shards import read_manifest
-    from bikc.plugins import PluginSet, plugin_dirs
-    from bikc.policy.load import build_policy, checkpoint_plugins
+    from bikc.policy.load import build_policy
     from bikc.results import evaluate_blocks, write_results
 
     ev = section(cfg, "evaluate")
@@ -279,8 +278,9 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
         if not hasattr(policy, "predictor"):
             raise BikcError("--keypose-sampling: this policy has no keypose predictor")
         set_sampling(policy.predictor, keypose_sampling, "keypose-sampling")
-    modules = [*cfg.plugins, *checkpoint_plugins(trajectory), *(checkpoint_plugins(keypose) if keypose else [])]
-    setup = PluginSet(tuple(str(d) for d in plugin_dirs(cfg.plugin_dirs)), tuple(dict.fromkeys(modules)))
+    # the plugin modules the loaded checkpoints were trained with (their hyper-parameters; no second read)
+    loaded = [policy.generator, *([policy.predictor] if hasattr(policy, "predictor") else [])]
+    setup = plugin_set(cfg, [m for module in loaded for m in module.hparams.get("plugins") or []])
     folder = dataset_dir(cfg)
     manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
     start = time.time()

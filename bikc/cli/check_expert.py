@@ -13,7 +13,7 @@ import json
 import multiprocessing as mp
 import time
 
-from bikc.cli.common import run_main, setup_logging
+from bikc.cli.common import console_script, setup_logging
 
 _STATE: dict = {}
 
@@ -74,11 +74,7 @@ def main() -> int:
     print(json.dumps(report))
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,16 @@ def plugin_dirs(configured: Iterable[str] | None = None) -> list[Path]:
     return dirs(configured)
 
 
+def console_script(main: Callable[[], int | None]) -> Callable[[], None]:
+    """A tool's console-script entry point: ``main`` run by :func:`run_main`."""
+
+    def cli() -> None:
+        run_main(main)
+
+    cli.__doc__ = "The console script's entry point."
+    return cli
+
+
 def run_main(main: Callable[[], int | None]) -> None:
     """Run ``main``; a user error (BikcError) prints one line and exits 2, without a traceback."""
     from bikc.errors import BikcError

@@ -18,7 +18,7 @@ import argparse
 import fnmatch
 from pathlib import Path
 
-from bikc.cli.common import run_main
+from bikc.cli.common import console_script
 
 ORDER = ["act", "dp", "cp", "bikc", "bikc_plus"]  # the paper's row order; others follow by name
 
@@ -122,11 +122,7 @@ def main() -> int:
     print(f"\nwrote {md} and {', '.join(str(stem.with_name(f'{stem.name}_{t}.png')) for t in by_task)}")
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

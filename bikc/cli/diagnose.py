@@ -19,7 +19,7 @@ import argparse
 import json
 from pathlib import Path
 
-from bikc.cli.common import plugin_dirs, run_main, setup_logging
+from bikc.cli.common import console_script, plugin_dirs, setup_logging
 
 
 def _fmt(d: dict | None, keys: list[str]) -> str:
@@ -117,11 +117,7 @@ def main() -> int:
     print(f"figures: {out}")
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import argparse
 import time
 from pathlib import Path
 
-from bikc.cli.common import plugin_dirs, run_main, setup_logging
+from bikc.cli.common import console_script, plugin_dirs, setup_logging
 
 
 def main() -> int:
@@ -77,10 +77,7 @@ def main() -> int:
     print(json.dumps({"overall": results["aggregate"]["overall"]["mean"], "latency_ms": results["aggregate"]["latency_ms"]["mean"]}))
     return 0
 
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from bikc.cli.common import plugin_dirs, run_main, setup_logging
+from bikc.cli.common import console_script, plugin_dirs, setup_logging
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -66,11 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"done: {run_dir}")
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bikc.cli.common import run_main, setup_logging
+from bikc.cli.common import console_script, setup_logging
 
 
 def main() -> int:
@@ -46,11 +46,7 @@ def main() -> int:
           f"in {len(manifest['shards'])} shards -> {args.out}")
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

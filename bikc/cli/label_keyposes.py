@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bikc.cli.common import REPO, plugin_dirs, run_main, setup_logging
+from bikc.cli.common import REPO, console_script, plugin_dirs, setup_logging
 
 
 def main() -> int:
@@ -54,11 +54,7 @@ def main() -> int:
     print(f"wrote {path}")
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

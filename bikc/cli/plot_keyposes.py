@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bikc.cli.common import run_main, setup_logging
+from bikc.cli.common import console_script, setup_logging
 
 
 def main() -> int:
@@ -39,11 +39,7 @@ def main() -> int:
         n += 1
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

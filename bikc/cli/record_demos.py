@@ -14,7 +14,7 @@ import argparse
 import time
 from pathlib import Path
 
-from bikc.cli.common import run_main, setup_logging
+from bikc.cli.common import console_script, setup_logging
 
 
 def parse_resolution(text: str) -> list[int]:
@@ -73,11 +73,7 @@ def main() -> int:
     )
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from bikc.cli.common import REPO, plugin_dirs, run_main, setup_logging
+from bikc.cli.common import REPO, console_script, plugin_dirs, setup_logging
 
 
 def main() -> int:
@@ -42,11 +42,7 @@ def main() -> int:
     print(json.dumps({k: v for k, v in result.items() if k != "per_episode"}))
     return 0
 
-
-
-def cli() -> None:
-    """The console script's entry point."""
-    run_main(main)
+cli = console_script(main)
 
 
 if __name__ == "__main__":

@@ -115,15 +115,14 @@ class EpisodeSamples:
             kp = np.asarray(lab["keyposes"], dtype=np.float32)
             modes = np.asarray(lab["modes"], dtype=np.float32)
             steps = lab["steps"]
-            if s.mode == "trajectory" and s.switch_eps is not None and s.switch_pad == "reach":
-                steps = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps)
-                j_of_t, bound = substage_index(steps, T)
-            elif s.mode == "trajectory" and s.switch_eps is not None:
-                # the target keypose switches where the reach test fires; chunks still run (and are
-                # padded) up to the labelled keypose step, so the generator keeps closing in on it
-                j_of_t, _ = substage_index(reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps), T)
-                label_bound = [*steps[1:-1], T]
-                bound = np.asarray([label_bound[j] for j in j_of_t], dtype=np.int64)
+            if s.mode == "trajectory" and s.switch_eps is not None:
+                switched = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps)
+                j_of_t, bound = substage_index(switched, T)
+                if s.switch_pad == "label":
+                    # the target keypose switches where the reach test fires; chunks still run (and are
+                    # padded) up to the labelled keypose step, so the generator keeps closing in on it
+                    label_bound = [*steps[1:-1], T]
+                    bound = np.asarray([label_bound[j] for j in j_of_t], dtype=np.int64)
             else:
                 j_of_t, bound = substage_index(steps, T)
         else:
