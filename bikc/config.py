@@ -117,6 +117,9 @@ class TrajectorySection:
     # With switch_eps: "reach" pads the chunks at the switch itself; "label" pads them at the labelled
     # keypose step (the generator keeps closing in on the keypose up to the switch).
     switch_pad: Literal["label", "reach"] = "reach"
+    # With switch_eps: the joints that reach test compares (as evaluate.reach_joints): "all" 7 values per
+    # arm, "arm" the 6 arm joints without the gripper.
+    switch_joints: Literal["all", "arm"] = "all"
 
     def __post_init__(self) -> None:
         if self.max_steps is not None and self.max_steps < 1:
@@ -198,6 +201,10 @@ class EvaluateSection:
     # mode ("action", "joint"); the authors' code: on the observed joint state, per arm ("qpos", "per_arm").
     reach_on: Literal["qpos", "action"] = "qpos"
     coordination_norm: Literal["per_arm", "joint"] = "per_arm"
+    # The joints the L2 runs over: "all" the 7 values of an arm, gripper included (the keypose's layout);
+    # "arm" the 6 arm joints only. Beyond the paper's reading: a grasping gripper stops where the object
+    # stops it, a value the keypose predictor can only guess, so with "all" the test can stall on it.
+    reach_joints: Literal["all", "arm"] = "all"
     # "never": the next keypose is predicted only when the current one is reached (the paper); "chunk":
     # it is drawn again before every new chunk while not reached (beyond the paper).
     repredict: Literal["never", "chunk"] = "never"

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bikc.data.datamodule import DataSpec, EpisodeSamples
+from bikc.data.datamodule import DataSpec, EpisodeSamples, substage_index
 from bikc.data.shards import Episode
 from bikc.policy.base import ModelInputs
 from bikc.reach import keypose_reached
@@ -64,7 +64,15 @@ def _with_temperature(head: torch.nn.Module, temperature: float):
 
 def _samples(episodes: Sequence[Episode], spec: DataSpec, labels: dict | None, stride: int) -> list[dict[str, Any]]:
     expand = EpisodeSamples(spec, labels)
-    return [s for ep in episodes for s in expand(ep) if s["t"] % stride == 0]
+    out = []
+    for ep in episodes:
+        j_of_t = substage_index(labels[ep.key]["steps"], ep.length)[0] if labels is not None else None
+        for s in expand(ep):
+            if s["t"] % stride == 0:
+                if j_of_t is not None:
+                    s["next_index"] = int(j_of_t[s["t"]]) + 1  # which labelled keypose is the target
+                out.append(s)
+    return out
 
 
 def keypose_diagnostics(predictor, episodes: Sequence[Episode], labels: dict, folder: str, labels_name: str,
@@ -94,6 +102,18 @@ def keypose_diagnostics(predictor, episodes: Sequence[Episode], labels: dict, fo
     out["random"]["spread_right"] = float(np.linalg.norm(spread[..., ARM:], axis=-1).mean())
     if det:
         out["deterministic"] = _keypose_errors(np.concatenate(det)[:, None], target_a, modes_a, eps)
+    # the same errors split by which keypose of the episode is the target (1 = the first after the start)
+    index = np.array([s["next_index"] for s in samples])
+    det_a = np.concatenate(det)[:, None] if det else None
+    out["by_keypose"] = {}
+    for i in sorted(set(index.tolist())):
+        m = index == i
+        row = {"samples": int(m.sum()), "random": _keypose_errors(rand_a[m], target_a[m], modes_a[m], eps),
+               # mean |error| of the random draws per joint value (left 0-6, right 7-13; 6 and 13: grippers)
+               "abs_error_per_joint": np.abs(rand_a[m] - target_a[m][:, None]).mean(axis=(0, 1)).round(4).tolist()}
+        if det_a is not None:
+            row["deterministic"] = _keypose_errors(det_a[m], target_a[m], modes_a[m], eps)
+        out["by_keypose"][str(i)] = row
     p = np.concatenate(probs)
     out["mode_accuracy"] = float(((p > mode_threshold) == modes_a).mean())
     return out

@@ -171,6 +171,7 @@ def _fit(ctx: RunContext, level: str) -> None:
         use_object_state=sec.use_object_state, val_episodes=train.val_episodes, batch_size=train.batch_size,
         num_workers=train.num_workers, shuffle_buffer=train.shuffle_buffer, seed=cfg.seed,
         switch_eps=sec.switch_eps if trajectory else None, switch_pad=sec.switch_pad if trajectory else "label",
+        switch_joints=sec.switch_joints if trajectory else "all",
     )
     threads = set_threads(train.threads)
     if train.accelerator == "cpu" or (train.accelerator == "auto" and not torch.cuda.is_available()):
@@ -388,6 +389,9 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"))
+
+
 def stage_key(cfg: DictConfig, stage: str) -> str | None:
     """A hash of the config sections ``stage`` depends on (None: the stage checks its outputs itself)."""
     import hashlib
@@ -406,6 +410,9 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
     if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:
         parts["trajectory"].pop("switch_eps", None)  # the default keeps the keys of runs made before it
         parts["trajectory"].pop("switch_pad", None)
+    for head, key, default in _LATER_KEYS:  # settings added later: at their default, the keys of older runs stay
+        if isinstance(parts.get(head), dict) and parts[head].get(key, default) == default:
+            parts[head].pop(key, None)
     parts["data"] = str(dataset_dir(cfg))
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

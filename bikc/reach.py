@@ -8,13 +8,19 @@ import numpy as np
 
 from bikc.robot import ARM
 
+REACH_JOINTS = ("all", "arm")
+
 
 def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,
-                    coordination_norm: str = "per_arm") -> np.ndarray:
+                    coordination_norm: str = "per_arm", joints: str = "all") -> np.ndarray:
     """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below
-    eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps)."""
-    d_left = np.linalg.norm(qpos[:, :ARM] - keypose[:, :ARM], axis=1)
-    d_right = np.linalg.norm(qpos[:, ARM:] - keypose[:, ARM:], axis=1)
+    eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps). ``joints``: the
+    L2 over an arm's 7 values ("all") or over its 6 arm joints without the gripper ("arm")."""
+    if joints not in REACH_JOINTS:
+        raise ValueError(f"reach joints must be one of {list(REACH_JOINTS)}, got '{joints}'")
+    n = ARM if joints == "all" else ARM - 1  # the gripper is the last value of each arm
+    d_left = np.linalg.norm(qpos[:, :n] - keypose[:, :n], axis=1)
+    d_right = np.linalg.norm(qpos[:, ARM:ARM + n] - keypose[:, ARM:ARM + n], axis=1)
     if coordination_norm == "joint":
         both = np.hypot(d_left, d_right) < eps
     else:
@@ -24,7 +30,7 @@ def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndar
 
 
 def reach_boundaries(qpos: np.ndarray, steps: Sequence[int], keyposes: np.ndarray, modes: np.ndarray,
-                     eps: float) -> list[int]:
+                     eps: float, joints: str = "all") -> list[int]:
     """The sub-stage boundaries at which Algorithm 1 (observed joints, per arm) would switch keyposes
     when replaying a demonstration: boundary j + 1 is the first step at or after boundary j at which
     q_t reaches k_{j+1}, or the labelled step t_{j+1} when it does not before then. The first and the
@@ -38,7 +44,7 @@ def reach_boundaries(qpos: np.ndarray, steps: Sequence[int], keyposes: np.ndarra
             continue
         window = qpos[lo:hi]
         fired = keypose_reached(window, np.repeat(keyposes[j + 1][None], len(window), 0),
-                                np.repeat(bool(modes[j + 1]), len(window)), eps)
+                                np.repeat(bool(modes[j + 1]), len(window)), eps, joints=joints)
         hits = np.flatnonzero(fired)
         out.append(max(lo + 1, lo + int(hits[0])) if hits.size else hi)
     if len(steps) > 1:

@@ -29,3 +29,32 @@ def clean_registries():
 @pytest.fixture
 def repo() -> Path:
     return REPO
+
+
+# One recorded transfer_cube dataset for the whole session: three scripted episodes with a 48x64 top
+# camera, one episode per shard (recording is most of a data test's setup time). Tests that change a
+# dataset take a private copy with ``copy_recorded``; the session's folder itself is never modified.
+RECORDED_TASK = {"name": "transfer_cube", "cameras": ["top"], "resolution": [48, 64]}
+RECORDED_EPISODES = 3
+
+
+@pytest.fixture(scope="session")
+def recorded_transfer(tmp_path_factory) -> Path:
+    from bikc.data.record import RecordSpec, record_dataset
+
+    folder = tmp_path_factory.mktemp("session_data") / "tc"
+    record_dataset(RecordSpec(task=RECORDED_TASK, episodes=RECORDED_EPISODES, episodes_per_shard=1), folder)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def copy_recorded(recorded_transfer, tmp_path_factory):
+    """``copy_recorded(name)``: a private copy of the session's recorded dataset."""
+    import shutil
+
+    def copy(name: str) -> Path:
+        out = tmp_path_factory.mktemp(name) / "tc"
+        shutil.copytree(recorded_transfer, out)
+        return out
+
+    return copy

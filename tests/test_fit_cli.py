@@ -194,6 +194,9 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     diag = json.loads((run / "diagnose.json").read_text())
     assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2
     assert diag["trajectory"]["random"]["spread_std"] > 0 and "deterministic" in diag["trajectory"]
+    by = diag["keypose_predictor"]["by_keypose"]  # the errors split by target keypose add up to all samples
+    assert min(map(int, by)) >= 1 and sum(row["samples"] for row in by.values()) == diag["keypose_predictor"]["samples"]
+    assert "next keypose 1 (" in out.stdout
     assert diag["labels"]["episodes"] == 3 and diag["labels"]["substages"] > 0
     out = fit(str(run.parent), "--out", str(tmp_path / "cmp" / "table"), tool="compare.py")
     assert out.returncode == 0, out.stderr[-3000:]

@@ -21,10 +21,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    root = tmp_path_factory.mktemp("demos")
-    tc, ins = root / "tc", root / "ins"
-    record_dataset(RecordSpec(task={"name": "transfer_cube", "cameras": ["top"], "resolution": [32, 40]}, episodes=2), tc)
+def recorded(tmp_path_factory, copy_recorded):
+    """The session's transfer_cube recording (3 episodes, a private copy: labelling writes into it) and
+    one insertion episode."""
+    tc, ins = copy_recorded("demos"), tmp_path_factory.mktemp("demos") / "ins"
     record_dataset(RecordSpec(task={"name": "insertion", "cameras": []}, episodes=1), ins)
     return tc, ins
 
@@ -38,7 +38,7 @@ def preset(task: str, **over):
 def test_sim_contact_transfer_keyposes(recorded):
     tc, _ = recorded
     path, summary = label_dataset(tc, preset("transfer_cube"))
-    assert path.name == "sim_contact-coordination.json" and summary["episodes"] == 2
+    assert path.name == "sim_contact-coordination.json" and summary["episodes"] == 3
     for key, lab in read_sidecar(tc, "sim_contact-coordination")["episodes"].items():
         steps, modes, spans = lab["steps"], lab["modes"], lab["coordination"]["spans"]
         assert steps[0] == 0 and steps[-1] == lab["length"] - 1
@@ -86,7 +86,7 @@ def test_union_merge_and_gripper_identifier(recorded):
     lab = next(iter(read_sidecar(tc, "gripper-union")["episodes"].values()))
     assert set(lab["modes"]) == {1}
     result = score_identifier(tc, preset("transfer_cube", identifier={"name": "gripper"}))
-    assert result["episodes"] == 2 and result["overall"]["agreement"] > 0.9
+    assert result["episodes"] == 3 and result["overall"]["agreement"] > 0.9
 
 
 def test_sim_contact_refuses_data_without_contacts(recorded, tmp_path):
@@ -98,7 +98,7 @@ def test_sim_contact_refuses_data_without_contacts(recorded, tmp_path):
     with pytest.raises(DataError, match="no recorded contact graphs.*use the 'vlm' or 'gripper'"):
         label_dataset(tmp_path / "imported", preset("transfer_cube"))
     _, summary = label_dataset(tmp_path / "imported", preset("transfer_cube", identifier={"name": "gripper"}))
-    assert summary["episodes"] == 2
+    assert summary["episodes"] == 3
 
 
 def test_label_and_plot_tools(recorded, tmp_path):

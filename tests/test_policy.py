@@ -91,6 +91,21 @@ def test_reached_needs_both_arms_in_coordination_and_either_arm_otherwise():
     assert keypose_reached(q[2:3], k[:1], np.ones(1, bool), eps=0.06).tolist() == [False]
 
 
+def test_reach_joints_arm_leaves_the_grippers_out():
+    k = np.zeros((1, 14))
+    q = np.zeros((1, 14))
+    q[0, 6], q[0, 13] = 0.07, 0.07  # both grippers 0.07 off (a grasp stopped by the object), the joints on the keypose
+    coord = np.ones(1, bool)
+    assert keypose_reached(q, k, coord, eps=0.06).tolist() == [False]
+    assert keypose_reached(q, k, coord, eps=0.06, joints="arm").tolist() == [True]
+    q[0, 12] = 0.07  # an arm joint off still counts
+    assert keypose_reached(q, k, coord, eps=0.06, joints="arm").tolist() == [False]
+    with pytest.raises(ValueError, match="reach joints must be one of"):
+        keypose_reached(q, k, coord, eps=0.06, joints="gripper")
+    with pytest.raises(ValueError, match="reach_joints must be one of"):
+        hierarchical([0, 0], n=1, reach_joints="grip")
+
+
 def test_joint_norm_in_coordination_is_one_l2_over_both_arms():
     k = np.zeros((2, 14))
     q = np.zeros((2, 14))

@@ -21,19 +21,18 @@ TASK = {"name": "transfer_cube", "cameras": ["top"], "resolution": [48, 64]}
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("data") / "tc"
-    manifest = record_dataset(RecordSpec(task=TASK, episodes=2, episodes_per_shard=1), out)
-    return out, manifest
+def dataset(recorded_transfer):
+    """The session's recording (conftest.py: 3 episodes of TASK, one per shard); read only here."""
+    return recorded_transfer, read_manifest(recorded_transfer)
 
 
 def test_manifest_counts_and_checksums(dataset):
     out, manifest = dataset
-    assert manifest["episodes"] == 2 and len(manifest["shards"]) == 2
-    assert manifest["frames"] == 800
+    assert manifest["episodes"] == 3 and len(manifest["shards"]) == 3
+    assert manifest["frames"] == 1200
     assert manifest["expert_success_rate"] == 1.0
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "shard-000000.tar", "shard-000001.tar"]
-    assert verify_dataset(out)["episodes"] == 2
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "shard-000000.tar", "shard-000001.tar", "shard-000002.tar"]
+    assert verify_dataset(out)["episodes"] == 3
 
 
 def test_round_trip_is_bit_identical_for_arrays_and_close_for_frames(dataset):

@@ -11,7 +11,6 @@ import torch
 import bikc.builtins  # noqa: F401
 from bikc.config import read_yaml
 from bikc.data.datamodule import BikcDataModule, DataSpec, chunk_indices, substage_index
-from bikc.data.record import RecordSpec, record_dataset
 from bikc.keyposes.label import label_dataset, validate_section
 from bikc.models.keypose_predictor import KeyposePredictor
 from bikc.models.training import make_trainer
@@ -23,10 +22,9 @@ LABELS = "sim_contact-coordination"
 
 
 @pytest.fixture(scope="module")
-def shard(tmp_path_factory):
+def shard(copy_recorded):
     """Three recorded, labelled transfer_cube episodes with a small top camera (two train, one val)."""
-    folder = tmp_path_factory.mktemp("train") / "tc"
-    record_dataset(RecordSpec(task={"name": "transfer_cube", "cameras": ["top"], "resolution": [48, 64]}, episodes=3), folder)
+    folder = copy_recorded("train")
     label_dataset(folder, validate_section(to_container(read_yaml(REPO / "configs/keyposes/transfer_cube.yaml"))))
     return folder
 
@@ -57,6 +55,9 @@ def test_reach_boundaries_move_switches_to_where_the_reach_rule_fires():
     assert out[1] < out[2] <= 45 and np.hypot(q[out[2], 0] - kp[2, 0], 0) < 0.05 and abs(q[out[2], 7] - kp[2, 7]) < 0.05
     kp[2, 7] = 9.0  # never reached: the labelled step stays
     assert reach_boundaries(q, steps, kp, np.array([0, 0, 1, 0]), eps=0.05)[2] == 45
+    kp[2, 7], kp[2, 13] = q[40, 7], 9.0  # the right gripper far off: only a test without the grippers fires
+    assert reach_boundaries(q, steps, kp, np.array([0, 0, 1, 0]), eps=0.05)[2] == 45
+    assert reach_boundaries(q, steps, kp, np.array([0, 0, 1, 0]), eps=0.05, joints="arm")[2] == out[2]
 
 
 def test_split_is_by_episode_and_normalization_uses_training_data_only(shard):

@@ -20,6 +20,7 @@ import json
 from pathlib import Path
 
 from bikc.cli.common import console_script, plugin_dirs, setup_logging
+from bikc.robot import ARM
 
 
 def _fmt(d: dict | None, keys: list[str]) -> str:
@@ -91,6 +92,15 @@ def main() -> int:
         if d:
             print(f"  deterministic sample  error {_fmt(d, ['l2_left', 'l2_right'])}"
                   f"   within eps {_fmt(d, ['within_eps_left', 'within_eps_right'])}   by the reach rule {d['within_eps_rule']:.3f}")
+        for i, row in kd["by_keypose"].items():
+            rr, dd = row["random"], row.get("deterministic")
+            line = f"    next keypose {i} ({row['samples']} samples): random {_fmt(rr, ['l2_left', 'l2_right'])}, rule {rr['within_eps_rule']:.3f}"
+            if dd:
+                line += f"; deterministic {_fmt(dd, ['l2_left', 'l2_right'])}, rule {dd['within_eps_rule']:.3f}"
+            print(line)
+            per = row["abs_error_per_joint"]
+            print(f"      |error| per joint, left {' '.join(f'{v:.3f}' for v in per[:ARM])}; right {' '.join(f'{v:.3f}' for v in per[ARM:])}"
+                  " (the last of each arm: gripper)")
         print(f"  mode accuracy {kd['mode_accuracy']:.3f}")
     if traj_ckpt is not None:
         generator = load_module(traj_ckpt, ema=ev.ema)

@@ -49,6 +49,7 @@ class DataSpec:
     # bounded where Algorithm 1's reach test with this eps would switch on the demonstration itself
     switch_eps: float | None = None
     switch_pad: Literal["label", "reach"] = "reach"  # chunks padded at the switch or at the labelled step
+    switch_joints: Literal["all", "arm"] = "all"  # the reach test's joints (with or without the grippers)
 
 
 def episode_keys(folder: str | Path) -> list[str]:
@@ -116,7 +117,8 @@ class EpisodeSamples:
             modes = np.asarray(lab["modes"], dtype=np.float32)
             steps = lab["steps"]
             if s.mode == "trajectory" and s.switch_eps is not None:
-                switched = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps)
+                switched = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps,
+                                            s.switch_joints)
                 j_of_t, bound = substage_index(switched, T)
                 if s.switch_pad == "label":
                     # the target keypose switches where the reach test fires; chunks still run (and are

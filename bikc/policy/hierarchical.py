@@ -11,7 +11,8 @@ joint vector is compared with k_nxt (L2; the arms' 7 joint values each):
 * otherwise: reached when either arm is within eps.
 
 The reference (``reach_on``) is the observed joint state q_t (``qpos``, the authors' code) or the action
-a_t just executed (``action``, the paper's text). On reaching it, k_cur <- k_nxt, the predictor gives the
+a_t just executed (``action``, the paper's text); ``reach_joints: arm`` leaves the grippers out of the
+L2 (beyond the paper: a grasping gripper stops where the object stops it). On reaching it, k_cur <- k_nxt, the predictor gives the
 next (k_nxt, m_nxt) from the current observation and k_cur, and the rest of the queued chunk is
 dropped: it was generated towards the keypose just reached and, as the training chunks are padded past
 t_{j+1}, ends by holding it. A new chunk conditioned on the new keypose is generated at once.
@@ -40,6 +41,7 @@ _EV = EvaluateSection  # the defaults below are the evaluate section's (one plac
 REACH_ON = typing.get_args(typing.get_type_hints(_EV)["reach_on"])
 COORDINATION_NORMS = typing.get_args(typing.get_type_hints(_EV)["coordination_norm"])
 REPREDICT = typing.get_args(typing.get_type_hints(_EV)["repredict"])
+REACH_JOINTS = typing.get_args(typing.get_type_hints(_EV)["reach_joints"])
 
 
 class HierarchicalPolicy(PolicyBase):
@@ -53,6 +55,7 @@ class HierarchicalPolicy(PolicyBase):
         reach_on: str = _EV.reach_on,  # "qpos": observed joint state (authors' code); "action": a_t (paper's text)
         coordination_norm: str = _EV.coordination_norm,  # "per_arm" (authors' code) or "joint" (paper's text)
         repredict: str = _EV.repredict,  # "never" (paper) or "chunk": redraw the keypose before every new chunk
+        reach_joints: str = _EV.reach_joints,  # "all": 7 values per arm; "arm": without the gripper
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
@@ -65,10 +68,10 @@ class HierarchicalPolicy(PolicyBase):
         self.in_pred, self.in_gen = ModelInputs.of(predictor), ModelInputs.of(generator)
         self.n_action_steps, self.eps, self.mode_threshold, self.seed = int(n_action_steps), float(eps), float(mode_threshold), int(seed)
         for name, value, allowed in (("reach_on", reach_on, REACH_ON), ("coordination_norm", coordination_norm, COORDINATION_NORMS),
-                                     ("repredict", repredict, REPREDICT)):
+                                     ("repredict", repredict, REPREDICT), ("reach_joints", reach_joints, REACH_JOINTS)):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {list(allowed)}, got '{value}'")
-        self.reach_on, self.coordination_norm, self.repredict = reach_on, coordination_norm, repredict
+        self.reach_on, self.coordination_norm, self.repredict, self.reach_joints = reach_on, coordination_norm, repredict, reach_joints
         if not 1 <= self.n_action_steps <= generator.horizon:
             raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
         self.history = history_for(predictor, generator)
@@ -121,7 +124,8 @@ class HierarchicalPolicy(PolicyBase):
         new = active & ~self.started  # first step of an episode: k_0 is the start pose
         self.k_cur[new] = qpos[new]
         ref = qpos if self.reach_on == "qpos" else self.last_action
-        reached = active & self.started & keypose_reached(ref, self.k_nxt, self.m_nxt, self.eps, self.coordination_norm)
+        reached = active & self.started & keypose_reached(ref, self.k_nxt, self.m_nxt, self.eps, self.coordination_norm,
+                                                                   self.reach_joints)
         for i in np.flatnonzero(reached):
             self.events[i][-1]["reached_at"] = int(t[i])
         self.k_cur[reached] = self.k_nxt[reached]
