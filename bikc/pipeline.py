@@ -81,7 +81,7 @@ def stage_record(ctx: RunContext) -> None:
         manifest = verify_dataset(out)
         log.info("record: using the dataset at %s (%d episodes)", out, manifest["episodes"])
     else:
-        from tqdm import tqdm
+        from bikc.progress import progress_bar
 
         task = to_container(cfg.task)
         spec = RecordSpec(
@@ -93,7 +93,7 @@ def stage_record(ctx: RunContext) -> None:
             workers=cfg.data.workers,
             setup=plugin_set(cfg),
         )
-        with tqdm(total=spec.episodes, desc=f"record {cfg.task.name}", unit="ep") as bar:
+        with progress_bar(total=spec.episodes, desc=f"record {cfg.task.name}", unit="ep") as bar:
             manifest = record_dataset(spec, out, overwrite="record" in ctx.force, advance=bar.update)
         log.info(
             "record: %d episodes in %s (expert success %.1f%% over %d attempts)",
@@ -108,12 +108,11 @@ def stage_label(ctx: RunContext) -> None:
     """Label the dataset with keyposes (a sidecar); skipped when labels with these settings exist."""
     import json
 
-    from tqdm import tqdm
-
     from bikc.data.shards import DataError, read_manifest
     from bikc.data.sidecar import read_sidecar, sidecar_path
     from bikc.files import atomic_write_text
     from bikc.keyposes.label import label_dataset, stored_settings, validate_section
+    from bikc.progress import progress_bar
 
     cfg = ctx.cfg
     folder = ctx.dataset or dataset_dir(cfg)
@@ -131,7 +130,7 @@ def stage_label(ctx: RunContext) -> None:
         log.info("label: %s is up to date; skipping (--force label to redo)", path)
         summary = old["summary"]
     else:
-        with tqdm(total=manifest["episodes"], desc="label keyposes", unit="ep") as bar:
+        with progress_bar(total=manifest["episodes"], desc="label keyposes", unit="ep") as bar:
             path, summary = label_dataset(folder, settings, advance=bar.update)
         log.info(
             "label: keyposes per episode min %d / mean %.1f / max %d; %.1f%% of steps in coordination -> %s",
@@ -155,6 +154,7 @@ def _fit(ctx: RunContext, level: str) -> None:
     from bikc.models.levels import LEVELS
     from bikc.models.training import make_trainer
     from bikc.policy.load import readable
+    from bikc.progress import tidy_lightning_logging
     from bikc.registry import ENCODERS
 
     cfg = ctx.cfg
@@ -177,6 +177,7 @@ def _fit(ctx: RunContext, level: str) -> None:
     if train.accelerator == "cpu" or (train.accelerator == "auto" and not torch.cuda.is_available()):
         log.info("%s: training on the CPU with %d torch threads", level, threads)
         warn_if_cores_busy()
+    tidy_lightning_logging()  # before Lightning's first message: each printed once
     L.seed_everything(cfg.seed, workers=True)
     dm = BikcDataModule(spec)
     dm.setup()
@@ -266,10 +267,9 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
     folders and modules and those the checkpoints were trained with."""
     import dataclasses
 
-    from tqdm import tqdm
-
     from bikc.data.shards import read_manifest
     from bikc.policy.load import build_policy
+    from bikc.progress import progress_bar
     from bikc.results import evaluate_blocks, write_results
 
     ev = section(cfg, "evaluate")
@@ -285,7 +285,7 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
     folder = dataset_dir(cfg)
     manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
     start = time.time()
-    with tqdm(total=ev.episodes * ev.seeds, desc=f"evaluate {label or cfg.method}", unit="rollout") as bar:
+    with progress_bar(total=ev.episodes * ev.seeds, desc=f"evaluate {label or cfg.method}", unit="rollout") as bar:
         results = evaluate_blocks(policy, to_container(cfg.task), ev, video_dir if video_dir is not None else out / "videos",
                                   manifest, setup=setup, advance=bar.update)
     results.update({"method": label or cfg.method, "run": str(run_dir or ""), "checkpoint_step": policy.generator.checkpoint_step,
@@ -304,7 +304,7 @@ def stage_evaluate(ctx: RunContext) -> None:
     cfg = ctx.cfg
     trajectory, keypose = run_checkpoints(cfg, ctx.run_dir)
     results = evaluate_run(cfg, ctx.run_dir, trajectory, keypose, run_dir=ctx.run_dir, video_dir=ctx.run_dir / "eval" / "videos")
-    log_evaluation(ctx.run_dir / "eval" / "tensorboard", results, results["checkpoint_step"],
+    log_evaluation(ctx.run_dir / "eval", results, results["checkpoint_step"],
                    hparams=flat_hparams({k: to_container(cfg[k]) if k != "method" else cfg.method
                                          for k in ("method", "trajectory", "train", "evaluate")}))
     a = results["aggregate"]

@@ -247,11 +247,11 @@ def log_video(writer, tag: str, video: Path, step: int, every: int = 4, size: in
 
 def log_evaluation(log_dir: Path, results: dict[str, Any], step: int, hparams: dict[str, Any] | None = None) -> None:
     """Evaluation scalars under the same tags for every method, so runs overlay in TensorBoard:
-    ``eval/success/<stage>``, ``eval/success/overall``, ``eval/latency_ms``, ``eval/duration_s``."""
-    from torch.utils.tensorboard import SummaryWriter
+    ``eval/success/<stage>``, ``eval/success/overall``, ``eval/latency_ms``, ``eval/duration_s``; one
+    event file in ``log_dir`` (an earlier evaluation's is replaced)."""
 
     a = results["aggregate"]
-    writer = SummaryWriter(str(log_dir))
+    writer = fresh_writer(log_dir)
     try:
         for s in results["stages"]:  # cumulative (the paper's convention); conditional beside it
             writer.add_scalar(f"eval/success/{s}", a["stages"][s]["mean"], step)
@@ -267,9 +267,27 @@ def log_evaluation(log_dir: Path, results: dict[str, Any], step: int, hparams: d
             metrics = {"hparam/overall": a["overall"]["mean"]}
             if a["latency_ms"]["mean"] is not None:
                 metrics["hparam/latency_ms"] = a["latency_ms"]["mean"]
-            writer.add_hparams(hparams, metrics, run_name=".")
+            # into the same event file (SummaryWriter.add_hparams would open a second one)
+            from torch.utils.tensorboard.summary import hparams as hparams_summary
+
+            exp, ssi, sei = hparams_summary(hparams, metrics)
+            for summary in (exp, ssi, sei):
+                writer.file_writer.add_summary(summary)
+            for k, v in metrics.items():
+                writer.add_scalar(k, v, step)
     finally:
         writer.close()
+
+
+def fresh_writer(log_dir: Path):
+    """A SummaryWriter on ``log_dir`` after removing the event files already there: an evaluation (or a
+    report) done again replaces the last one, so the folder holds one event file and one set of curves."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    log_dir = Path(log_dir)
+    for old in log_dir.glob("events.out.tfevents.*"):
+        old.unlink()
+    return SummaryWriter(str(log_dir))
 
 
 def flat_hparams(cfg: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -86,9 +86,9 @@ def plot_predicted_keyposes(run_dir: Path, dataset: Path, labels_name: str, val_
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(buf.getvalue())
     tmp.replace(path)
-    from torch.utils.tensorboard import SummaryWriter
+    from bikc.results import fresh_writer
 
-    writer = SummaryWriter(str(run_dir / "eval" / "tensorboard"))
+    writer = fresh_writer(folder)  # the report's own TensorBoard run, <method>/<run>/report
     writer.add_figure("eval/keyposes_predicted_vs_labelled", fig, global_step=predictor.checkpoint_step)
     writer.close()
     plt.close(fig)

@@ -139,7 +139,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
         info = json.loads((run / level / "fit.json").read_text())
         assert info["steps"] == steps and metric in info["metrics"]  # a level's own max_steps wins over train's
         assert (run / level / "checkpoints" / "last.ckpt").is_file()
-        assert list((run / level / "tensorboard").glob("events.out.tfevents.*"))
+        assert list((run / level).glob("events.out.tfevents.*"))  # TensorBoard names it <method>/<run>/<level>
     res = json.loads((run / "results.json").read_text())
     a = res["aggregate"]
     assert a["rollouts"] == 2 and len(res["episodes"]) == 2 and set(a["stages"]) == {"grasp", "lift", "transfer"}
@@ -149,7 +149,11 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert all(e["seed"] >= 1_000_000_000 for e in res["episodes"])  # evaluation seeds, never demo seeds
     assert a["stages"]["grasp"]["mean"] >= a["stages"]["lift"]["mean"] >= a["stages"]["transfer"]["mean"]  # cumulative
     assert len(a["overall_ci95"]) == 2 and a["overall_ci95"][0] <= a["overall"]["mean"] <= a["overall_ci95"][1]
-    assert list((run / "eval" / "videos").glob("*.mp4")) and list((run / "eval" / "tensorboard").glob("events.out.tfevents.*"))
+    assert list((run / "eval" / "videos").glob("*.mp4")) and len(list((run / "eval").glob("events.out.tfevents.*"))) == 1
+    assert len(list((run / "report").glob("events.out.tfevents.*"))) == 1
+    # no terminal (captured output): no redrawn bars in the log, progress as log lines instead
+    assert "Validation DataLoader" not in out.stdout and "it/s" not in out.stdout and "\r" not in out.stderr
+    assert "trajectory: training from step 0 to 3" in out.stderr and "evaluate bikc_plus: 2/2 rollout (100%)" in out.stderr
     md = (run / "results.md").read_text()
     assert "| bikc_plus |" in md and "overall (%)" in md and list((run / "report").glob("keyposes_*.png"))
     assert "overall (%)" in out.stdout  # the table is printed
@@ -179,6 +183,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     out = fit(*common, "--force", "evaluate", "trajectory.network={name: mlp, hidden_dims: [16]}")  # options and overrides mix
     assert out.returncode == 0, out.stderr[-3000:]
     assert "stage fit_trajectory: done with this config" in out.stderr and "stage evaluate: redoing it (forced)" in out.stderr
+    assert len(list((run / "eval").glob("events.out.tfevents.*"))) == 1  # an evaluation done again replaces its curves
 
     # tools/eval.py on the run's checkpoints (on tuning seeds, with the controller's options), tools/diagnose.py
     # and tools/compare.py over the method folder

@@ -49,16 +49,20 @@ def main() -> int:
     args = p.parse_args()
     setup_logging()
     import mujoco
-    from tqdm import tqdm
 
     import bikc.builtins  # noqa: F401
+    from bikc.progress import progress_bar
     from bikc.registry import TASKS
 
     TASKS.get(args.task, where="--task")
     start = time.time()
     ctx = mp.get_context("spawn")
     with ctx.Pool(args.workers, initializer=_init, initargs=(args.task, args.noise)) as pool:
-        rows = list(tqdm(pool.imap(_job, range(args.seeds)), total=args.seeds, desc=f"expert {args.task}"))
+        rows = []
+        with progress_bar(total=args.seeds, desc=f"expert {args.task}", unit="seed") as bar:
+            for row in pool.imap(_job, range(args.seeds)):
+                rows.append(row)
+                bar.update()
     ee = sum(r[1] for r in rows)
     joint = sum(r[2] for r in rows)
     report = {

@@ -26,21 +26,20 @@ def main() -> int:
     p.add_argument("--compress", action="store_true", help="with --export: JPEG rows padded as ALOHA's recorder does")
     args = p.parse_args()
     setup_logging()
-    from tqdm import tqdm
-
     from bikc.data.aloha_hdf5 import export_aloha, find_episode_files, import_aloha
+    from bikc.progress import progress_bar
 
     if args.export:
         from bikc.data.shards import read_manifest
 
         total = read_manifest(args.src)["episodes"]
-        with tqdm(total=total, desc="exporting", unit="ep") as bar:
+        with progress_bar(total=total, desc="exporting", unit="ep") as bar:
             paths = export_aloha(args.src, args.out, compress=args.compress, advance=bar.update)
         print(f"{len(paths)} episodes -> {args.out}")
         return 0
     cameras = [c for c in args.cameras.split(",") if c] or None
     files = find_episode_files(args.src)
-    with tqdm(total=len(files), desc="importing", unit="ep") as bar:
+    with progress_bar(total=len(files), desc="importing", unit="ep") as bar:
         manifest = import_aloha(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, advance=bar.update)
     print(f"{manifest['episodes']} episodes ({manifest['frames']} steps, cameras {manifest['cameras']}) "
           f"in {len(manifest['shards'])} shards -> {args.out}")

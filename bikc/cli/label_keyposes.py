@@ -28,11 +28,10 @@ def main() -> int:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides of the keyposes settings")
     args = p.parse_args()
     setup_logging()
-    from tqdm import tqdm
-
     from bikc.data.shards import read_manifest
     from bikc.keyposes.label import label_dataset, load_preset
     from bikc.plugins import load_plugins
+    from bikc.progress import progress_bar
 
     load_plugins(plugin_dirs())
     manifest = read_manifest(args.data)
@@ -40,7 +39,7 @@ def main() -> int:
     extra += [f"merge={{name: {args.merge}}}"] if args.merge else []
     extra += [f"name={args.name}"] if args.name else []
     section = load_preset(args.preset, manifest.get("task"), [*extra, *args.overrides], REPO)
-    with tqdm(total=manifest["episodes"], desc="labelling", unit="ep") as bar:
+    with progress_bar(total=manifest["episodes"], desc="labelling", unit="ep") as bar:
         path, s = label_dataset(args.data, section, advance=bar.update)
     print(f"keyposes per episode: min {s['keyposes_min']} / mean {s['keyposes_mean']:.1f} / max {s['keyposes_max']}")
     print(f"steps in coordination: {100 * s['coordination_fraction']:.1f}%")

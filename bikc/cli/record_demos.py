@@ -46,9 +46,8 @@ def main() -> int:
     args = p.parse_args()
     setup_logging()
 
-    from tqdm import tqdm
-
     from bikc.plugins import load_builtins
+    from bikc.progress import progress_bar
 
     load_builtins()
     from bikc.data.record import RecordSpec, record_dataset
@@ -63,7 +62,7 @@ def main() -> int:
                       noise=args.noise, jpeg_quality=args.jpeg_quality, workers=args.workers,
                       setup=load_builtins)
     start = time.time()
-    with tqdm(total=args.episodes, desc=f"recording {args.task}", unit="ep") as bar:
+    with progress_bar(total=args.episodes, desc=f"recording {args.task}", unit="ep") as bar:
         manifest = record_dataset(spec, args.out, overwrite=args.overwrite, advance=bar.update)
     wall = time.time() - start
     rate = manifest["expert_success_rate"]

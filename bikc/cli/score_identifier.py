@@ -24,17 +24,16 @@ def main() -> int:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="overrides, e.g. identifier.same_object_distance=0.1")
     args = p.parse_args()
     setup_logging()
-    from tqdm import tqdm
-
     from bikc.data.shards import read_manifest
     from bikc.keyposes.label import load_preset
     from bikc.keyposes.score import score_identifier
     from bikc.plugins import load_plugins
+    from bikc.progress import progress_bar
 
     load_plugins(plugin_dirs())
     manifest = read_manifest(args.data)
     section = load_preset(args.preset, manifest.get("task"), [f"identifier={{name: {args.identifier}}}", *args.overrides], REPO)
-    with tqdm(total=manifest["episodes"], desc=f"scoring {args.identifier}", unit="ep") as bar:
+    with progress_bar(total=manifest["episodes"], desc=f"scoring {args.identifier}", unit="ep") as bar:
         result = score_identifier(args.data, section, advance=bar.update)
     if args.per_episode:
         for key, s in result["per_episode"].items():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 
 from bikc.errors import BikcError
 from bikc.models.ema import EMA
+from bikc.progress import LogProgress, is_terminal, tidy_lightning_logging
 
 
 class NonFiniteError(BikcError):
@@ -116,14 +118,19 @@ def make_trainer(
     max_epochs: int = -1,
 ) -> L.Trainer:
     run_dir = Path(run_dir)
+    tidy_lightning_logging()
     cbs: list[L.Callback] = [FiniteGuard(), RNGState(), *callbacks]
     if ema:
         cbs.append(EMA())
     cbs.append(ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best-{step}", monitor=monitor, mode=mode,
                                save_last=True, save_top_k=1))
-    logger = TensorBoardLogger(str(run_dir), name="tensorboard", version="", default_hp_metric=False)
+    # event files right in the level's folder: TensorBoard names the run <method>/<run>/<level>
+    logger = TensorBoardLogger(str(run_dir), name="", version="", default_hp_metric=False)
     if not fast_dev_run:
         cbs.append(LearningRateMonitor(logging_interval="step"))
+    bar = progress and is_terminal(sys.stdout)  # Lightning's bar draws on stdout; in a log file, log lines instead
+    if progress and not bar:
+        cbs.append(LogProgress(run_dir.name))
     return L.Trainer(
         default_root_dir=str(run_dir),
         max_steps=max_steps,
@@ -137,7 +144,7 @@ def make_trainer(
         fast_dev_run=fast_dev_run,
         callbacks=cbs,
         logger=False if fast_dev_run else logger,
-        enable_progress_bar=progress,
+        enable_progress_bar=bar,
         log_every_n_steps=log_every_steps,
         use_distributed_sampler=False,  # the DataModule splits episodes over ranks and workers itself
     )
