@@ -3,8 +3,9 @@
 In a terminal, long work shows tqdm bars. When the stream a bar would draw on is not a terminal (CI,
 ``nohup``, a cluster job, ``make fit > log.txt``), a redrawn bar turns into hundreds of lines, so the
 same progress comes as a log line every tenth of the way (and at least every ``min_seconds``) instead.
-Training does the same through :class:`LogProgress`, a Lightning callback used in place of Lightning's
-bar when stdout is not a terminal.
+Training does the same through ``bikc.models.training.LogProgress``, a Lightning callback used in place
+of Lightning's bar when stdout is not a terminal (kept there: this module imports no torch or Lightning,
+so the data tools stay quick to start).
 """
 
 from __future__ import annotations
@@ -13,8 +14,6 @@ import logging
 import sys
 import time
 from typing import Any, TextIO
-
-import lightning as L
 
 log = logging.getLogger("bikc")
 
@@ -26,7 +25,7 @@ def is_terminal(stream: TextIO | None) -> bool:
         return False
 
 
-def _duration(seconds: float) -> str:
+def duration(seconds: float) -> str:
     seconds = int(round(seconds))
     if seconds < 60:
         return f"{seconds} s"
@@ -67,11 +66,11 @@ class LogBar:
         rate = self.n / elapsed if elapsed > 0 else 0.0
         if self.total:
             where = f"{self.n}/{self.total} {self.unit} ({100 * self.n / self.total:.0f}%)"
-            eta = "" if done or rate <= 0 else f", about {_duration((self.total - self.n) / rate)} left"
+            eta = "" if done or rate <= 0 else f", about {duration((self.total - self.n) / rate)} left"
         else:
             where, eta = f"{self.n} {self.unit}", ""
         extra = f", {self.postfix}" if self.postfix else ""
-        self._log.info("%s: %s in %s (%.2f %s/s)%s%s", self.desc, where, _duration(elapsed), rate, self.unit, eta, extra)
+        self._log.info("%s: %s in %s (%.2f %s/s)%s%s", self.desc, where, duration(elapsed), rate, self.unit, eta, extra)
 
     def close(self) -> None:
         if self.n:
@@ -92,59 +91,6 @@ def progress_bar(total: int | None, desc: str, unit: str = "it", stream: TextIO 
 
         return tqdm(total=total, desc=desc, unit=unit, file=stream, **kwargs)
     return LogBar(total, desc, unit)
-
-
-class LogProgress(L.Callback):
-    """Training progress as log lines: every tenth of ``max_steps`` (and at most one per ``min_seconds``)
-    the step, the rate, the time left and the last logged losses; after every validation its metrics."""
-
-    def __init__(self, name: str, min_seconds: float = 30.0, logger: logging.Logger = log) -> None:
-        self.name, self.min_seconds, self._log = name, min_seconds, logger
-        self._start = self._last = 0.0
-        self._start_step = 0
-        self._next = 0
-
-    def _every(self, trainer: L.Trainer) -> int:
-        return max(1, (trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else 1000) // 10)
-
-    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:  # noqa: ARG002
-        self._start = self._last = time.monotonic()
-        self._start_step = trainer.global_step
-        self._next = trainer.global_step + self._every(trainer)
-        total = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
-        self._log.info("%s: training from step %d%s", self.name, trainer.global_step, f" to {total}" if total else "")
-
-    @staticmethod
-    def _metrics(trainer: L.Trainer, prefix: str) -> str:
-        parts = []
-        for k, v in sorted(trainer.callback_metrics.items()):
-            if k.startswith(prefix):
-                try:
-                    parts.append(f"{k} {float(v):.4g}")
-                except (TypeError, ValueError):
-                    continue
-        return ", ".join(parts)
-
-    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,  # noqa: ARG002
-                           batch_idx: int) -> None:  # noqa: ARG002
-        step, now = trainer.global_step, time.monotonic()
-        if step < self._next or (now - self._last < self.min_seconds and step < (trainer.max_steps or 0)):
-            return
-        self._last, self._next = now, step + self._every(trainer)
-        done = step - self._start_step
-        rate = done / (now - self._start) if now > self._start else 0.0
-        total = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
-        where = f"step {step}/{total} ({100 * step / total:.0f}%)" if total else f"step {step}"
-        left = f", about {_duration((total - step) / rate)} left" if total and rate > 0 and step < total else ""
-        losses = self._metrics(trainer, "train/")
-        self._log.info("%s: %s, %.1f steps/s%s%s", self.name, where, rate, left, f"; {losses}" if losses else "")
-
-    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:  # noqa: ARG002
-        if trainer.sanity_checking:
-            return
-        metrics = self._metrics(trainer, "val/")
-        if metrics:
-            self._log.info("%s: validation at step %d: %s", self.name, trainer.global_step, metrics)
 
 
 class _DropTips(logging.Filter):

@@ -8,7 +8,8 @@ import logging
 import lightning as L
 import torch
 
-from bikc.progress import LogBar, LogProgress, progress_bar
+from bikc.models.training import LogProgress
+from bikc.progress import LogBar, progress_bar
 
 
 def test_a_bar_off_a_terminal_is_a_few_log_lines(caplog):

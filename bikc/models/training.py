@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
@@ -12,7 +15,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 
 from bikc.errors import BikcError
 from bikc.models.ema import EMA
-from bikc.progress import LogProgress, is_terminal, tidy_lightning_logging
+from bikc.progress import duration, is_terminal, tidy_lightning_logging
 
 
 class NonFiniteError(BikcError):
@@ -93,6 +96,60 @@ def _lr(trainer) -> str:
         return f"{trainer.optimizers[0].param_groups[0]['lr']:.3g}"
     except (IndexError, KeyError, AttributeError):
         return "?"
+
+
+class LogProgress(L.Callback):
+    """Training progress as log lines: every tenth of ``max_steps`` (and at most one per ``min_seconds``)
+    the step, the rate, the time left and the last logged losses; after every validation its metrics."""
+
+    def __init__(self, name: str, min_seconds: float = 30.0, logger: logging.Logger | None = None) -> None:
+        self.name, self.min_seconds, self._log = name, min_seconds, logger or logging.getLogger("bikc")
+        self._start = self._last = 0.0
+        self._start_step = 0
+        self._next = 0
+
+    def _every(self, trainer: L.Trainer) -> int:
+        return max(1, (trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else 1000) // 10)
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:  # noqa: ARG002
+        self._start = self._last = time.monotonic()
+        self._start_step = trainer.global_step
+        self._next = trainer.global_step + self._every(trainer)
+        total = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
+        self._log.info("%s: training from step %d%s", self.name, trainer.global_step, f" to {total}" if total else "")
+
+    @staticmethod
+    def _metrics(trainer: L.Trainer, prefix: str) -> str:
+        parts = []
+        for k, v in sorted(trainer.callback_metrics.items()):
+            if k.startswith(prefix):
+                try:
+                    parts.append(f"{k} {float(v):.4g}")
+                except (TypeError, ValueError):
+                    continue
+        return ", ".join(parts)
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,  # noqa: ARG002
+                           batch_idx: int) -> None:  # noqa: ARG002
+        step, now = trainer.global_step, time.monotonic()
+        if step < self._next or (now - self._last < self.min_seconds and step < (trainer.max_steps or 0)):
+            return
+        self._last, self._next = now, step + self._every(trainer)
+        done = step - self._start_step
+        rate = done / (now - self._start) if now > self._start else 0.0
+        total = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
+        where = f"step {step}/{total} ({100 * step / total:.0f}%)" if total else f"step {step}"
+        left = f", about {duration((total - step) / rate)} left" if total and rate > 0 and step < total else ""
+        losses = self._metrics(trainer, "train/")
+        self._log.info("%s: %s, %.1f steps/s%s%s", self.name, where, rate, left, f"; {losses}" if losses else "")
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:  # noqa: ARG002
+        if trainer.sanity_checking:
+            return
+        metrics = self._metrics(trainer, "val/")
+        if metrics:
+            self._log.info("%s: validation at step %d: %s", self.name, trainer.global_step, metrics)
+
 
 
 def _ckpt_dir(trainer) -> str:
