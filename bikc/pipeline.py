@@ -67,6 +67,27 @@ def labels_name(cfg: DictConfig) -> str | None:
     return section(cfg, "keyposes").sidecar_name() if cfg.keyposes is not None else None
 
 
+def check_dataset_matches(cfg: DictConfig, folder: Path, manifest: dict) -> None:
+    """A given dataset (``data.path``) must show the config's task, at the size the policy will see, before
+    anything trains on it: the keypose presets, the sim evaluation and the image size all follow the task."""
+    task = manifest.get("task")
+    if task != cfg.task.name:
+        how = (f"import it with --task {cfg.task.name} (tools/import_aloha.py) if it shows that task"
+               if task in (None, "aloha") else f"set task.name={task}, or use a dataset of {cfg.task.name}")
+        raise BikcError(f"data.path {folder} holds episodes of task '{task}', but the config's task is "
+                        f"'{cfg.task.name}': {how}")
+    recorded = (manifest.get("spec") or {}).get("task") or {}  # a bikc recording keeps its task node
+    cams = list(cfg.task.cameras or [])
+    missing = [c for c in cams if c not in (manifest.get("cameras") or recorded.get("cameras") or [])]
+    if missing:
+        raise BikcError(f"data.path {folder} has no camera '{missing[0]}' (it has {manifest.get('cameras')}); "
+                        f"set task.cameras to cameras it has")
+    size = manifest.get("resolution") or recorded.get("resolution")
+    if cams and size and list(size) != list(cfg.task.resolution):
+        raise BikcError(f"data.path {folder} holds {size[0]}x{size[1]} frames, but task.resolution is "
+                        f"{list(cfg.task.resolution)} (what the sim renders at evaluation): set task.resolution=[{size[0]},{size[1]}]")
+
+
 def stage_record(ctx: RunContext) -> None:
     """Record scripted demonstrations (or check the given dataset); resumes and skips when complete."""
     import json
@@ -79,7 +100,8 @@ def stage_record(ctx: RunContext) -> None:
     out = dataset_dir(cfg)
     if cfg.data.path:
         manifest = verify_dataset(out)
-        log.info("record: using the dataset at %s (%d episodes)", out, manifest["episodes"])
+        check_dataset_matches(cfg, out, manifest)
+        log.info("record: using the dataset at %s (%d episodes of task %s)", out, manifest["episodes"], manifest.get("task"))
     else:
         from bikc.progress import progress_bar
 

@@ -132,3 +132,41 @@ def test_cli_reports_bad_input_in_one_line(tmp_path):
     )
     assert out.returncode == 2
     assert "missing key 'observations/qpos'" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.slow
+def test_act_format_demos_import_label_fit_and_evaluate_in_the_sim_task(recorded_transfer, tmp_path):
+    """The path of a user with ACT's scripted sim episodes: HDF5 files (here exported by bikc itself) ->
+    import with --task -> label with the gripper identifier (the task's presets) -> fit -> evaluate in the
+    simulated task."""
+    import json
+
+    export_aloha(recorded_transfer, tmp_path / "act")
+    run = [sys.executable, str(REPO / "tools" / "import_aloha.py"), "--src", str(tmp_path / "act"), "--out", str(tmp_path / "data"),
+           "--task", "transfer_cube"]
+    out = subprocess.run(run, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "3 episodes of task transfer_cube" in out.stdout and "at 48x64" in out.stdout
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "label_keyposes.py"), "--data", str(tmp_path / "data"),
+                          "--identifier", "gripper"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    # the task's presets apply (configs/keyposes/transfer_cube.yaml), not the generic ones
+    assert "configs/keyposes/transfer_cube.yaml" in out.stdout + out.stderr, out.stdout + out.stderr
+    enc = "{name: resnet18, width: 8, feature_dim: 16, crop_ratio: 0.9}"
+    tiny = ("keypose_predictor.network={name: mlp, hidden_dims: [32]}", "trajectory.network={name: mlp, hidden_dims: [32]}",
+            f"keypose_predictor.encoder={enc}", f"trajectory.encoder={enc}", "train.max_steps=2", "train.val_every_steps=2",
+            "train.batch_size=8", "train.val_episodes=1", "train.num_workers=0", "train.warmup_steps=1", "train.accelerator=cpu",
+            "evaluate.episodes=1", "evaluate.seeds=1", "evaluate.workers=1", "evaluate.videos=0", "evaluate.device=cpu")
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "fit.py"), "--config", "configs/bikc_plus.yaml",
+                          f"data.path={tmp_path / 'data'}", "task.resolution=[48,64]", "keyposes.identifier={name: gripper}",
+                          f"run.root={tmp_path / 'runs'}", "run.name=act", *tiny],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "act" / "results.json").read_text())
+    assert res["task"] == "transfer_cube" and res["aggregate"]["rollouts"] == 1
+    assert res["episodes"][0]["seed"] >= 1_000_000_000  # rolled out in the sim task on evaluation seeds
+    # the frames' size must be the one the sim renders: a clear error before training otherwise
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "fit.py"), "--config", "configs/bikc_plus.yaml",
+                          f"data.path={tmp_path / 'data'}", "keyposes.identifier={name: gripper}",
+                          f"run.root={tmp_path / 'runs'}", "run.name=act2", *tiny], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "48x64 frames" in out.stderr and "task.resolution=[48,64]" in out.stderr, out.stderr[-2000:]

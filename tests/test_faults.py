@@ -329,10 +329,16 @@ def test_imported_data_without_object_state_is_refused_before_training(demos, tm
     src.mkdir()
     for i, ep in enumerate(read_episodes(data)):
         write_aloha_episode(ep, src / f"episode_{i}.hdf5")
-    import_aloha(src, tmp_path / "imported")
-    out = tool("fit.py", "--config", "configs/state/cp.yaml", f"data.path={tmp_path / 'imported'}", f"run.root={tmp_path / 'runs'}",
-               "run.name=x", "train.val_episodes=1", "stages=[record, fit_trajectory]")
+    import_aloha(src, tmp_path / "untagged")  # without --task: the config's task cannot be checked
+    args = ("--config", "configs/state/cp.yaml", f"run.root={tmp_path / 'runs'}", "run.name=x", "train.val_episodes=1",
+            "stages=[record, fit_trajectory]")
+    out = tool("fit.py", *args, f"data.path={tmp_path / 'untagged'}")
+    clean_error(out, "holds episodes of task 'aloha'", "--task transfer_cube")
+    import_aloha(src, tmp_path / "imported", task="transfer_cube")
+    out = tool("fit.py", *args, f"data.path={tmp_path / 'imported'}")
     clean_error(out, "has no object state", "use_object_state=false")
+    out = tool("fit.py", *args, f"data.path={tmp_path / 'imported'}", "task.name=insertion")
+    clean_error(out, "holds episodes of task 'transfer_cube'", "task.name=transfer_cube")
 
 
 @pytest.mark.slow

@@ -3,6 +3,7 @@
 Examples:
   python tools/import_aloha.py --src ~/aloha_data/pick_cup --out data/pick_cup
   python tools/import_aloha.py --src ~/aloha_data/pick_cup --out data/pick_cup --cameras cam_high,cam_left_wrist
+  python tools/import_aloha.py --src ~/act/sim_transfer_cube_scripted --out data/act_transfer --task transfer_cube
   python tools/import_aloha.py --export --src data/transfer_cube --out /tmp/act_format [--compress]
 """
 
@@ -20,6 +21,9 @@ def main() -> int:
     p.add_argument("--src", type=Path, required=True, help="folder of episode_*.hdf5 files (or, with --export, a bikc dataset)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--cameras", default="", help="comma-separated cameras to import (default: all in the files)")
+    p.add_argument("--task", default=None,
+                   help="the task the episodes show: a sim task (transfer_cube, insertion: its keypose presets and "
+                        "evaluation apply) or a name for a real one (default: the files' task attribute, else 'aloha')")
     p.add_argument("--episodes-per-shard", type=int, default=10)
     p.add_argument("--overwrite", action="store_true", help="replace the shards of a non-empty --out")
     p.add_argument("--export", action="store_true", help="write a bikc dataset back out as ALOHA HDF5 files")
@@ -40,9 +44,11 @@ def main() -> int:
     cameras = [c for c in args.cameras.split(",") if c] or None
     files = find_episode_files(args.src)
     with progress_bar(total=len(files), desc="importing", unit="ep") as bar:
-        manifest = import_aloha(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, advance=bar.update)
-    print(f"{manifest['episodes']} episodes ({manifest['frames']} steps, cameras {manifest['cameras']}) "
-          f"in {len(manifest['shards'])} shards -> {args.out}")
+        manifest = import_aloha(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, advance=bar.update,
+                                task=args.task)
+    size = f" at {manifest['resolution'][0]}x{manifest['resolution'][1]}" if manifest.get("resolution") else ""
+    print(f"{manifest['episodes']} episodes of task {manifest['task']} ({manifest['frames']} steps, cameras "
+          f"{manifest['cameras']}{size}) in {len(manifest['shards'])} shards -> {args.out}")
     return 0
 
 cli = console_script(main)

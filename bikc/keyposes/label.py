@@ -39,6 +39,7 @@ def load_preset(preset: str | Path | None, task: str | None, overrides: list[str
     path = Path(preset) if preset else repo / "configs" / "keyposes" / f"{task}.yaml"
     if path.is_file():
         node = read_yaml(path, what="keypose preset")
+        logging.getLogger("bikc").info("keyposes: settings from %s (task %s)", path, task)
     elif preset:
         raise DataError(f"keypose preset not found: {path}")
     else:
