@@ -108,6 +108,18 @@ def test_failed_import_leaves_nothing_that_looks_valid(tmp_path):
     assert not (out / "manifest.json").exists() and not list(out.glob("*.tar"))
 
 
+def test_task_is_recorded_and_checked(tmp_path):
+    src = tmp_path / "h5"
+    src.mkdir()
+    write_episode(src / "episode_0.hdf5", compress=False)
+    manifest = import_aloha(src, tmp_path / "tagged", task="transfer_cube")
+    assert manifest["task"] == "transfer_cube" and next(read_episodes(tmp_path / "tagged")).meta["task"] == "transfer_cube"
+    assert import_aloha(src, tmp_path / "untagged")["task"] == "aloha"
+    with pytest.raises(DataError, match="--task 'my task': use letters"):
+        import_aloha(src, tmp_path / "bad", task="my task")
+    assert not (tmp_path / "bad").exists()
+
+
 def test_export_round_trip(tmp_path):
     src = tmp_path / "src"
     src.mkdir()

@@ -189,6 +189,7 @@ def import_aloha(
     apply, or a name for a real one); without it, the files' own ``task`` attribute or ``aloha``. On an
     error nothing this run wrote is left behind, and no manifest is written."""
     import re
+
     from bikc.data.record import check_out_dir
     from bikc.data.shards import FORMAT_VERSION, shard_name, write_manifest, write_shard
 
