@@ -6,6 +6,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -157,6 +158,22 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     md = (run / "results.md").read_text()
     assert "| bikc_plus |" in md and "overall (%)" in md and list((run / "report").glob("keyposes_*.png"))
     assert "overall (%)" in out.stdout  # the table is printed
+    # the same run drives the gymnasium env from a plain loop
+    import gymnasium as gym
+
+    import bikc.envs.gym  # noqa: F401
+    from bikc.envs.gym import BikcPolicy
+
+    policy = BikcPolicy.from_run(run)
+    env = gym.make("bikc/TransferCube-v0", obs_type="state")
+    obs, _ = env.reset(seed=1_000_000_000)
+    policy.reset()
+    for _ in range(12):  # past the first 8-action chunk
+        action = policy(obs)
+        assert action.shape == (14,) and np.all(np.isfinite(action))
+        obs, *_ = env.step(action)
+    assert env.observation_space.contains(obs) and policy.policy.events[0]  # Algorithm 1 predicted a keypose
+    env.close()
     ckpt = run / "trajectory" / "checkpoints" / "last.ckpt"
     mtime = ckpt.stat().st_mtime_ns
 
