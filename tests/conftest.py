@@ -40,6 +40,7 @@ RECORDED_EPISODES = 3
 
 @pytest.fixture(scope="session")
 def recorded_transfer(tmp_path_factory) -> Path:
+    import bikc.builtins  # noqa: F401  - the tasks
     from bikc.data.record import RecordSpec, record_dataset
 
     folder = tmp_path_factory.mktemp("session_data") / "tc"

@@ -188,58 +188,12 @@ def import_aloha(
     episodes show (a simulated task such as ``transfer_cube``, whose keypose presets and evaluation then
     apply, or a name for a real one); without it, the files' own ``task`` attribute or ``aloha``. On an
     error nothing this run wrote is left behind, and no manifest is written."""
-    import re
+    from bikc.data.imports import check_task_name, write_imported
 
-    from bikc.data.record import check_out_dir
-    from bikc.data.shards import FORMAT_VERSION, shard_name, write_manifest, write_shard
-
-    if task is not None and not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", task):
-        raise DataError(f"--task '{task}': use letters, digits, '_', '-' or '.' (e.g. transfer_cube)")
+    check_task_name(task)
     files = find_episode_files(src)
-    out = Path(out)
-    if check_out_dir(out, overwrite) is not None:
-        raise DataError(f"--out {out} holds an unfinished recording; choose another folder or pass --overwrite")
-    out.mkdir(parents=True, exist_ok=True)
-    advance = advance or (lambda n: None)
-    written: list[Path] = []
-    rows: list[dict[str, Any]] = []
-    file_tasks: set[str] = set()
-    try:
-        for start in range(0, len(files), episodes_per_shard):
-            batch = []
-            for path in files[start : start + episodes_per_shard]:
-                ep = read_aloha_episode(path, cameras)
-                if task is not None:
-                    ep.meta["task"] = task
-                file_tasks.add(ep.meta["task"])
-                batch.append(ep)
-                advance(1)
-            cams = {tuple(ep.meta["cameras"]) for ep in batch} | {tuple(r["cameras"]) for r in rows}
-            if len(cams) > 1:
-                raise DataError(f"{src}: episodes have different cameras {sorted(cams)}; pass --cameras to pick common ones")
-            path = out / shard_name(len(rows))
-            row = write_shard(path, batch)
-            row["cameras"] = list(batch[0].meta["cameras"])
-            row["resolution"] = batch[0].meta["resolution"]
-            written.append(path)
-            rows.append(row)
-        manifest = {
-            "format_version": FORMAT_VERSION,
-            "task": task or (file_tasks.pop() if len(file_tasks) == 1 else "aloha"),
-            "source": "aloha_hdf5",
-            "src": str(Path(src).resolve()),
-            "episodes": sum(r["episodes"] for r in rows),
-            "frames": sum(r["frames"] for r in rows),
-            "cameras": rows[0]["cameras"],
-            "resolution": rows[0]["resolution"],
-            "shards": rows,
-        }
-        write_manifest(out, manifest)
-    except BaseException:
-        for p in written:
-            p.unlink(missing_ok=True)
-        raise
-    return manifest
+    return write_imported((read_aloha_episode(p, cameras) for p in files), out, source="aloha_hdf5", src=src,
+                          episodes_per_shard=episodes_per_shard, overwrite=overwrite, task=task, advance=advance)
 
 
 def export_aloha(folder: str | Path, out: str | Path, compress: bool = False, advance=None) -> list[Path]:
