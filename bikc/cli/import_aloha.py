@@ -46,9 +46,9 @@ def main() -> int:
     with progress_bar(total=len(files), desc="importing", unit="ep") as bar:
         manifest = import_aloha(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, advance=bar.update,
                                 task=args.task)
-    size = f" at {manifest['resolution'][0]}x{manifest['resolution'][1]}" if manifest.get("resolution") else ""
-    print(f"{manifest['episodes']} episodes of task {manifest['task']} ({manifest['frames']} steps, cameras "
-          f"{manifest['cameras']}{size}) in {len(manifest['shards'])} shards -> {args.out}")
+    from bikc.data.imports import describe_import
+
+    print(f"{describe_import(manifest)} in {len(manifest['shards'])} shards -> {args.out}")
     return 0
 
 cli = console_script(main)

@@ -51,9 +51,9 @@ def main() -> int:
     with progress_bar(total=info.get("total_episodes"), desc="importing", unit="ep") as bar:
         manifest = import_lerobot(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, task=args.task,
                                   advance=bar.update)
-    size = f" at {manifest['resolution'][0]}x{manifest['resolution'][1]}" if manifest.get("resolution") else ""
-    print(f"{manifest['episodes']} episodes of task {manifest['task']} ({manifest['frames']} steps at {manifest['fps']:g} fps, "
-          f"cameras {manifest['cameras']}{size}) from LeRobot {manifest['lerobot_version']} -> {args.out}")
+    from bikc.data.imports import describe_import
+
+    print(f"{describe_import(manifest)} from LeRobot {manifest['lerobot_version']} -> {args.out}")
     return 0
 
 

@@ -81,3 +81,11 @@ def write_imported(episodes: Iterable[Episode], out: str | Path, *, source: str,
             p.unlink(missing_ok=True)
         raise
     return manifest
+
+
+def describe_import(manifest: dict[str, Any]) -> str:
+    """One line on an imported dataset: episodes, task, steps (and fps), cameras and frame size."""
+    fps = f" at {manifest['fps']:g} fps" if manifest.get("fps") else ""
+    size = f" at {manifest['resolution'][0]}x{manifest['resolution'][1]}" if manifest.get("resolution") else ""
+    return (f"{manifest['episodes']} episodes of task {manifest['task']} ({manifest['frames']} steps{fps}, "
+            f"cameras {manifest['cameras']}{size})")
