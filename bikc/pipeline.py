@@ -252,6 +252,23 @@ def run_checkpoints(cfg: DictConfig, run_dir: Path) -> tuple[Path, Path | None]:
     return find_checkpoint(run_dir / "trajectory", which), kp
 
 
+def run_policy(run_dir: str | Path, overrides: Sequence[str] = ()) -> tuple[DictConfig, Any]:
+    """A run folder's config (with ``overrides``) and its deployed policy, built as the evaluate stage
+    builds it: for a gymnasium loop or the policy server."""
+    from bikc.config import load_config
+    from bikc.plugins import load_builtins
+    from bikc.policy.load import build_policy
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise BikcError(f"{run_dir} is not a run folder (no config.yaml)")
+    load_builtins()
+    cfg = load_config(run_dir / "config.yaml", list(overrides))
+    trajectory, keypose = run_checkpoints(cfg, run_dir)
+    return cfg, build_policy(section(cfg, "evaluate"), trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps,
+                             seed=cfg.seed)
+
+
 def _parse_sampling(assignments: Sequence[str], where: str) -> dict[str, Any]:
     import yaml
 

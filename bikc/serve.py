@@ -63,27 +63,19 @@ class PolicyService:
     """One loaded run; a controller per client, each a copy of the loaded policy (same networks' weights)."""
 
     def __init__(self, run: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> None:
-        from bikc.config import load_config, section
-        from bikc.pipeline import run_checkpoints
-        from bikc.plugins import load_builtins
+        from bikc.envs.aloha import FPS
+        from bikc.pipeline import run_policy
         from bikc.policy.base import ModelInputs
-        from bikc.policy.load import build_policy
 
         self.run = Path(run)
-        if not (self.run / "config.yaml").is_file():
-            raise BikcError(f"{self.run} is not a run folder (no config.yaml)")
-        load_builtins()
-        cfg = load_config(self.run / "config.yaml", list(overrides))
-        trajectory, keypose = run_checkpoints(cfg, self.run)
-        self.template = build_policy(section(cfg, "evaluate"), trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps,
-                                     seed=cfg.seed)
+        cfg, self.template = run_policy(self.run, overrides)
         modules = [self.template.generator, *([self.template.predictor] if hasattr(self.template, "predictor") else [])]
         inputs = [ModelInputs.of(m) for m in modules]
         self.cameras = sorted({c for i in inputs for c in i.cameras})
         self.object_state = any(i.use_object_state for i in inputs)
         self.info = {"run": str(self.run), "method": cfg.method, "task": cfg.task.name, "cameras": self.cameras,
                      "resolution": list(cfg.task.resolution) if self.cameras else None, "object_state": self.object_state,
-                     "state_dim": JOINTS, "fps": 50, "n_action_steps": int(cfg.trajectory.n_action_steps),
+                     "state_dim": JOINTS, "fps": FPS, "n_action_steps": int(cfg.trajectory.n_action_steps),
                      "hierarchical": hasattr(self.template, "predictor")}
         self.clients: dict[str, dict[str, Any]] = {}
         self.lock = threading.Lock()  # one inference at a time: torch already uses every core
@@ -105,6 +97,8 @@ class PolicyService:
         return entry
 
     def act(self, client: str, arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
+        from bikc.policy.base import one_env_batch
+
         entry = self.session(client)
         qpos = np.asarray(arrays.get("qpos", np.zeros(0)), dtype=np.float32).reshape(-1)
         if qpos.shape != (JOINTS,):
@@ -119,12 +113,11 @@ class PolicyService:
             if img is None or img.shape != (h, w, 3) or img.dtype != np.uint8:
                 got = "none" if img is None else f"{img.shape} {img.dtype}"
                 raise BadRequest(f"'images/{cam}' must be a ({h}, {w}, 3) uint8 image, got {got}")
-            images[cam] = img[None]
-        obj = np.asarray(arrays.get("object_state", np.zeros(0)), dtype=np.float32).reshape(1, -1)
-        if self.object_state and obj.shape[1] == 0:
+            images[cam] = img
+        obj = arrays.get("object_state")
+        if self.object_state and (obj is None or obj.size == 0):
             raise BadRequest("this policy reads 'object_state' (the objects' poses); send it")
-        batch = {"qpos": qpos[None], "object_state": obj, "images": images, "t": np.array([entry["t"]]),
-                 "seed": np.array([-1]), "active": np.ones(1, dtype=bool)}
+        batch = one_env_batch(qpos, entry["t"], obj, images)
         with self.lock:
             tic = time.perf_counter()
             action = np.asarray(entry["policy"].act(batch), dtype=np.float32)[0]
@@ -193,8 +186,7 @@ class RemotePolicy:
         self._conn = http.client.HTTPConnection(u.hostname, u.port or 80, timeout=timeout)
         self._conn.connect()
         self._conn.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # requests go out at once
-        self.info = self._request("GET", "/info")[0]
-        self.latencies_ms: list[float] = []
+        self.info = self._request("GET", "/info")
 
     def __getstate__(self) -> dict[str, Any]:  # picklable for the runner's workers: reconnect there
         return {"url": self.url, "client": self.client, "timeout": self.timeout}
@@ -202,7 +194,7 @@ class RemotePolicy:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(state["url"], state["client"], state["timeout"])
 
-    def _request(self, method: str, path: str, body: bytes = b"") -> tuple[Any, dict[str, str]]:
+    def _request(self, method: str, path: str, body: bytes = b"") -> Any:
         self._conn.request(method, path, body=body, headers={CLIENT_HEADER: self.client, "Content-Length": str(len(body))})
         resp = self._conn.getresponse()
         data = resp.read()
@@ -213,8 +205,7 @@ class RemotePolicy:
                 msg = data[:200].decode(errors="replace")
             raise BikcError(f"policy server {self.url}{path}: {resp.status} {msg}")
         kind = resp.getheader("Content-Type", "")
-        out = json.loads(data) if kind.startswith("application/json") else decode_npz(data)
-        return out, dict(resp.getheaders())
+        return json.loads(data) if kind.startswith("application/json") else decode_npz(data)
 
     def reset(self, n: int) -> None:
         if n != 1:
@@ -227,6 +218,4 @@ class RemotePolicy:
             arrays["object_state"] = np.asarray(obs["object_state"][0], dtype=np.float32)
         for cam in self.info.get("cameras") or []:
             arrays[f"images/{cam}"] = np.asarray(obs["images"][cam][0], dtype=np.uint8)
-        out, headers = self._request("POST", "/act", encode_npz(**arrays))
-        self.latencies_ms.append(float(headers.get("X-Bikc-Inference-Ms", "nan")))
-        return out["action"][None]
+        return self._request("POST", "/act", encode_npz(**arrays))["action"][None]

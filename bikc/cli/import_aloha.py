@@ -31,6 +31,7 @@ def main() -> int:
     args = p.parse_args()
     setup_logging()
     from bikc.data.aloha_hdf5 import export_aloha, find_episode_files, import_aloha
+    from bikc.data.imports import describe_import
     from bikc.progress import progress_bar
 
     if args.export:
@@ -46,8 +47,6 @@ def main() -> int:
     with progress_bar(total=len(files), desc="importing", unit="ep") as bar:
         manifest = import_aloha(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, advance=bar.update,
                                 task=args.task)
-    from bikc.data.imports import describe_import
-
     print(f"{describe_import(manifest)} in {len(manifest['shards'])} shards -> {args.out}")
     return 0
 

@@ -34,6 +34,7 @@ def main() -> int:
     p.add_argument("--chunks-size", type=int, default=1000, help="with --export: files per chunk folder")
     args = p.parse_args()
     setup_logging()
+    from bikc.data.imports import describe_import
     from bikc.data.lerobot import export_lerobot, import_lerobot, read_info
     from bikc.progress import progress_bar
 
@@ -51,8 +52,6 @@ def main() -> int:
     with progress_bar(total=info.get("total_episodes"), desc="importing", unit="ep") as bar:
         manifest = import_lerobot(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, task=args.task,
                                   advance=bar.update)
-    from bikc.data.imports import describe_import
-
     print(f"{describe_import(manifest)} from LeRobot {manifest['lerobot_version']} -> {args.out}")
     return 0
 

@@ -188,9 +188,8 @@ def import_aloha(
     episodes show (a simulated task such as ``transfer_cube``, whose keypose presets and evaluation then
     apply, or a name for a real one); without it, the files' own ``task`` attribute or ``aloha``. On an
     error nothing this run wrote is left behind, and no manifest is written."""
-    from bikc.data.imports import check_task_name, write_imported
+    from bikc.data.imports import write_imported
 
-    check_task_name(task)
     files = find_episode_files(src)
     return write_imported((read_aloha_episode(p, cameras) for p in files), out, source="aloha_hdf5", src=src,
                           episodes_per_shard=episodes_per_shard, overwrite=overwrite, task=task, advance=advance)

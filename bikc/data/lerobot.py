@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from bikc.data.shards import DataError, Episode, check_finite, decode_jpeg, encode_jpeg
+from bikc.envs.aloha import FPS
 from bikc.robot import JOINTS
 
 VERSIONS = ("v3.0", "v2.1")
@@ -89,10 +90,6 @@ def _episode_rows(src: Path, info: dict[str, Any]) -> list[dict[str, Any]]:
         if not path.is_file():
             raise DataError(f"{path} is missing (v2.1 datasets list their episodes there)")
         rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        start = 0
-        for r in sorted(rows, key=lambda r: r["episode_index"]):
-            r["dataset_from_index"], start = start, start + int(r["length"])
-            r["dataset_to_index"] = start
         return sorted(rows, key=lambda r: r["episode_index"])
     files = sorted((src / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
     if not files:
@@ -146,7 +143,7 @@ def read_lerobot(src: str | Path, cameras: Sequence[str] | None = None, jpeg_qua
     version, fps = info["codebase_version"], float(info["fps"])
     cams = _cameras(info, cameras)
     chunks_size = int(info.get("chunks_size", 1000))
-    tables: dict[Path, Any] = {}
+    loaded: tuple[Path | None, Any, np.ndarray | None] = (None, None, None)  # one data file in memory at a time
     for row in _episode_rows(src, info):
         e = int(row["episode_index"])
         length = int(row["length"])
@@ -156,12 +153,11 @@ def read_lerobot(src: str | Path, cameras: Sequence[str] | None = None, jpeg_qua
             data = src / V21_DATA.format(episode_chunk=e // chunks_size, episode_index=e)
         if not data.is_file():
             raise DataError(f"episode {e}: data file missing: {data}")
-        if data not in tables:
-            tables.clear()  # one data file in memory at a time
-            tables[data] = _pq().read_table(data)
-        table = tables[data]
-        index = np.asarray(table.column("episode_index").to_pylist())
-        part = table.filter(np.asarray(index == e))
+        if loaded[0] != data:
+            table = _pq().read_table(data)
+            loaded = (data, table, table.column("episode_index").to_numpy())
+        _, table, index = loaded
+        part = table.filter(index == e)
         if part.num_rows != length:
             raise DataError(f"{data}: episode {e} has {part.num_rows} rows, its metadata says {length}")
         arrays = {"qpos": _column(part, "observation.state", data, length, JOINTS),
@@ -195,9 +191,8 @@ def read_lerobot(src: str | Path, cameras: Sequence[str] | None = None, jpeg_qua
 def import_lerobot(src: str | Path, out: str | Path, cameras: Sequence[str] | None = None, episodes_per_shard: int = 10,
                    overwrite: bool = False, task: str | None = None, advance=None) -> dict[str, Any]:
     """A local LeRobot dataset folder into bikc shards in ``out`` (nothing left behind on an error)."""
-    from bikc.data.imports import check_task_name, write_imported
+    from bikc.data.imports import write_imported
 
-    check_task_name(task)
     info = read_info(src)
     return write_imported(read_lerobot(src, cameras), out, source="lerobot", src=src, episodes_per_shard=episodes_per_shard,
                           overwrite=overwrite, task=task, advance=advance,
@@ -271,7 +266,7 @@ def export_lerobot(folder: str | Path, out: str | Path, version: str = "v3.0", e
         ep_rows: list[dict[str, Any]] = []
         state_all, action_all, qvel_all = [], [], []
         pending: list[Episode] = []
-        fps = 50.0
+        fps = float(FPS)
         index = 0
         chunk = file = 0
 
@@ -306,6 +301,11 @@ def export_lerobot(folder: str | Path, out: str | Path, version: str = "v3.0", e
                     key = IMAGE_PREFIX + cam
                     start = len(videos[cam])
                     videos[cam] += [decode_jpeg(b) for b in blobs]
+                    if key not in features:
+                        h, w = videos[cam][0].shape[:2]
+                        features[key] = {"dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "channels"],
+                                         "info": {"video.fps": fps, "video.height": h, "video.width": w, "video.codec": codec,
+                                                  "video.pix_fmt": "yuv420p", "video.is_depth_map": False, "has_audio": False}}
                     row.update({f"videos/{key}/chunk_index": chunk, f"videos/{key}/file_index": file,
                                 f"videos/{key}/from_timestamp": start / fps, f"videos/{key}/to_timestamp": (start + T) / fps})
                     if version == "v2.1":  # one video per episode
@@ -338,7 +338,7 @@ def export_lerobot(folder: str | Path, out: str | Path, version: str = "v3.0", e
                     features[name] = {"dtype": "float32", "shape": [len(arr[0])], "names": None}
 
         for ep in read_episodes(folder):
-            fps = float(ep.meta.get("fps") or 50)
+            fps = float(ep.meta.get("fps") or FPS)
             pending.append(ep)
             if len(pending) == episodes_per_file:
                 write_file(pending)
@@ -350,14 +350,7 @@ def export_lerobot(folder: str | Path, out: str | Path, version: str = "v3.0", e
             write_file(pending)
         if not ep_rows:
             raise DataError(f"{folder} holds no episodes")
-        cams = list(manifest.get("cameras") or (manifest.get("spec") or {}).get("task", {}).get("cameras") or [])
-        first = next(read_episodes(folder))
-        for cam in first.frames:
-            h, w = decode_jpeg(first.frames[cam][0]).shape[:2]
-            features[IMAGE_PREFIX + cam] = {"dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "channels"],
-                                            "info": {"video.fps": fps, "video.height": h, "video.width": w,
-                                                     "video.codec": codec, "video.pix_fmt": "yuv420p",
-                                                     "video.is_depth_map": False, "has_audio": False}}
+        has_video = any(k.startswith(IMAGE_PREFIX) for k in features)
         for name in ("timestamp",):
             features[name] = {"dtype": "float32", "shape": [1], "names": None}
         for name in ("frame_index", "episode_index", "index", "task_index"):
@@ -365,8 +358,8 @@ def export_lerobot(folder: str | Path, out: str | Path, version: str = "v3.0", e
         info = {"codebase_version": version, "robot_type": robot_type, "total_episodes": len(ep_rows), "total_frames": index,
                 "total_tasks": len(tasks), "chunks_size": chunks_size, "fps": fps, "splits": {"train": f"0:{len(ep_rows)}"},
                 "data_path": V3_DATA if version == "v3.0" else V21_DATA,
-                "video_path": (V3_VIDEO if version == "v3.0" else V21_VIDEO) if first.frames else None,
-                "features": features, "source": f"bikc dataset {Path(folder).resolve()} (cameras {cams})"}
+                "video_path": (V3_VIDEO if version == "v3.0" else V21_VIDEO) if has_video else None,
+                "features": features, "source": f"bikc dataset {Path(folder).resolve()}"}
         if version == "v3.0":
             info.update({"data_files_size_in_mb": 100, "video_files_size_in_mb": 500})
             names = list(ep_rows[0])

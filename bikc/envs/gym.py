@@ -34,6 +34,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from bikc.envs.aloha import FPS, TaskConfig
 from bikc.robot import ARM, JOINTS
 
 ENV_IDS = {"bikc/TransferCube-v0": "transfer_cube", "bikc/Insertion-v0": "insertion"}
@@ -42,8 +43,6 @@ OBS_TYPES = ("pixels", "pixels_agent_pos", "state")
 
 def register_envs() -> None:
     """Register the bikc environments with gymnasium (done on import; again is harmless)."""
-    from bikc.envs.aloha import TaskConfig
-
     for env_id, task in ENV_IDS.items():
         if env_id not in gym.registry:
             gym.register(env_id, entry_point="bikc.envs.gym:BikcEnv", kwargs={"task": task},
@@ -51,7 +50,7 @@ def register_envs() -> None:
 
 
 class BikcEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
 
     def __init__(self, task: str = "transfer_cube", obs_type: str = "pixels_agent_pos", cameras: list[str] | None = None,
                  observation_height: int = 480, observation_width: int = 640, visualization_height: int = 480,
@@ -95,11 +94,13 @@ class BikcEnv(gym.Env):
             return {"pixels": {c: raw["images"][c].copy() for c in self.cameras}, "agent_pos": agent}
         return {"agent_pos": agent, "environment_state": np.asarray(raw["object_state"], dtype=np.float64)}
 
-    def _info(self, raw: dict[str, Any]) -> dict[str, Any]:
+    def _flag_array(self) -> np.ndarray:
+        return np.asarray(self._flags, dtype=np.uint8).reshape(-1, len(self.stage_names))  # (t, stages)
+
+    def _info(self, raw: dict[str, Any], flags: np.ndarray) -> dict[str, Any]:
         from bikc.envs.metrics import episode_stages
 
-        n = len(self.stage_names)
-        st = episode_stages(np.asarray(self._flags, dtype=np.uint8).reshape(-1, n), self._env.cfg.stage_min_steps)
+        st = episode_stages(flags, self._env.cfg.stage_min_steps)
         return {"is_success": bool(st.success), "stages": dict(zip(self.stage_names, map(bool, st.reached), strict=True)),
                 "stage_flags": np.asarray(raw["stages"]).copy(), "seed": self._seed, "t": len(self._flags)}
 
@@ -109,7 +110,7 @@ class BikcEnv(gym.Env):
             seed = int(self.np_random.integers(0, 2**31 - 1))
         self._seed, self._flags = int(seed), []
         raw = self._env.reset(self._seed)
-        return self._obs(raw), self._info(raw)
+        return self._obs(raw), self._info(raw, self._flag_array())
 
     def step(self, action):
         from bikc.envs.aloha import first_sustained
@@ -123,9 +124,9 @@ class BikcEnv(gym.Env):
             raise ValueError("action holds NaN or inf")
         raw = self._env.step(action)
         self._flags.append(np.asarray(raw["stages"], dtype=np.uint8))
-        info = self._info(raw)
-        last = np.asarray(self._flags)[:, -1]
-        terminated = first_sustained(last, self._env.cfg.stage_min_steps) >= 0  # where bikc's runner stops
+        flags = self._flag_array()
+        info = self._info(raw, flags)
+        terminated = first_sustained(flags[:, -1], self._env.cfg.stage_min_steps) >= 0  # where bikc's runner stops
         return self._obs(raw), float(sum(info["stages"].values())), bool(terminated), False, info
 
     def render(self):
@@ -150,20 +151,9 @@ class BikcPolicy:
     @classmethod
     def from_run(cls, run: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> BikcPolicy:
         """The deployed policy of a run folder, as its evaluate stage builds it (``evaluate.*`` overrides apply)."""
-        from bikc.config import load_config, section
-        from bikc.errors import BikcError
-        from bikc.pipeline import run_checkpoints
-        from bikc.plugins import load_builtins
-        from bikc.policy.load import build_policy
+        from bikc.pipeline import run_policy
 
-        run = Path(run)
-        if not (run / "config.yaml").is_file():
-            raise BikcError(f"{run} is not a run folder (no config.yaml)")
-        load_builtins()
-        cfg = load_config(run / "config.yaml", list(overrides))
-        trajectory, keypose = run_checkpoints(cfg, run)
-        return cls(build_policy(section(cfg, "evaluate"), trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps,
-                                seed=cfg.seed))
+        return cls(run_policy(run, overrides)[1])
 
     def reset(self, seed: int | None = None) -> None:
         """A new episode (``seed``: the env's, for policies that plan from it, such as the scripted expert)."""
@@ -173,12 +163,10 @@ class BikcPolicy:
     def __call__(self, obs: dict[str, Any]) -> np.ndarray:
         if "agent_pos" not in obs:
             raise ValueError("BikcPolicy needs the joint state: use obs_type 'pixels_agent_pos' or 'state'")
-        images = obs.get("pixels", {})
-        batch = {"qpos": np.asarray(obs["agent_pos"], dtype=np.float32)[None],
-                 "object_state": np.asarray(obs.get("environment_state", np.zeros(0)), dtype=np.float32)[None],
-                 "images": {c: np.asarray(v)[None] for c, v in images.items()},
-                 "t": np.array([self.t]), "seed": np.array([-1 if self.seed is None else self.seed]),
-                 "active": np.ones(1, dtype=bool)}
+        from bikc.policy.base import one_env_batch
+
+        batch = one_env_batch(obs["agent_pos"], self.t, obs.get("environment_state"), obs.get("pixels"),
+                              seed=-1 if self.seed is None else self.seed)
         self.t += 1
         return np.asarray(self.policy.act(batch), dtype=np.float32)[0]
 

@@ -92,6 +92,16 @@ class PolicyBase:
         return list(self._calls_ms), self._env_s.copy()
 
 
+def one_env_batch(qpos: np.ndarray, t: int, object_state: np.ndarray | None = None,
+                  images: dict[str, np.ndarray] | None = None, seed: int = -1) -> dict[str, Any]:
+    """The batch a policy's ``act`` takes for one env at step ``t`` (as bikc's runner stacks it), from
+    one observation: ``qpos`` (14,), ``object_state`` (D,) or None, ``images`` {camera: (H, W, 3)}."""
+    return {"qpos": np.asarray(qpos, dtype=np.float32).reshape(1, -1),
+            "object_state": np.asarray(object_state if object_state is not None else np.zeros(0), dtype=np.float32).reshape(1, -1),
+            "images": {c: np.asarray(v)[None] for c, v in (images or {}).items()},
+            "t": np.array([t]), "seed": np.array([seed]), "active": np.ones(1, dtype=bool)}
+
+
 def history_for(*modules: torch.nn.Module) -> History:
     """One history long enough for every module; each module reads its own fields from it."""
     ins = [ModelInputs.of(m) for m in modules]
