@@ -65,6 +65,10 @@ class DataSection:
     episodes: int = 50
     episodes_per_shard: int = 10
     noise: float = 0.0  # std (m) of expert waypoint jitter
+    # DART-style demonstrations: std (rad) of a smooth offset (correlation time dart_steps control steps)
+    # on the arm joint targets the expert's replay executes; the recorded actions stay the expert's own
+    dart: float = 0.0
+    dart_steps: int = 10
     jpeg_quality: int = 90
     workers: int = 2
 
@@ -75,6 +79,8 @@ class DataSection:
             raise ValueError(f"data.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
         if not self.noise >= 0:
             raise ValueError(f"data.noise (waypoint jitter, m) must be >= 0, got {self.noise}")
+        if not self.dart >= 0 or self.dart_steps < 1:
+            raise ValueError(f"data.dart must be >= 0 (rad) and data.dart_steps >= 1, got {self.dart} / {self.dart_steps}")
 
 
 @dataclass

@@ -55,11 +55,19 @@ def dataset_dir(cfg: DictConfig) -> Path:
     """The dataset folder a config trains on: ``data.path``, or one named by the recording settings."""
     if cfg.data.path:
         return Path(cfg.data.path)
+    # perturbed recordings get their own folder (the plain names stay those of noise-free experts)
+    extra = (f"_noise{cfg.data.noise:g}" if cfg.data.noise > 0 else "") + (
+        f"_dart{cfg.data.dart:g}x{cfg.data.dart_steps}" if cfg.data.get("dart", 0) > 0 else "")
+    from bikc.registry import TASKS
+
+    ratio = cfg.task.get("mode_ratio", 0.5)
+    if ratio != 0.5 and getattr(TASKS.get(cfg.task.name, where="task.name").cls, "modes", None):
+        extra += f"_modes{ratio:g}"  # a multi-modal task's other share of modes
     if not cfg.task.cameras:  # low-dim recordings: nothing rendered, so no resolution in the name
-        return Path(cfg.data.root) / f"{cfg.task.name}_state"
+        return Path(cfg.data.root) / f"{cfg.task.name}_state{extra}"
     cams = "-".join(cfg.task.cameras)
     h, w = cfg.task.resolution
-    return Path(cfg.data.root) / f"{cfg.task.name}_{cams}_{h}x{w}_{cfg.task.render_quality}"
+    return Path(cfg.data.root) / f"{cfg.task.name}_{cams}_{h}x{w}_{cfg.task.render_quality}{extra}"
 
 
 def labels_name(cfg: DictConfig) -> str | None:
@@ -111,6 +119,8 @@ def stage_record(ctx: RunContext) -> None:
             episodes=cfg.data.episodes,
             episodes_per_shard=cfg.data.episodes_per_shard,
             noise=cfg.data.noise,
+            dart=cfg.data.dart,
+            dart_steps=cfg.data.dart_steps,
             jpeg_quality=cfg.data.jpeg_quality,
             workers=cfg.data.workers,
             setup=plugin_set(cfg),

@@ -38,6 +38,8 @@ def main() -> int:
     p.add_argument("--resolution", type=parse_resolution, default=[240, 320], help="HEIGHTxWIDTH (default 240x320)")
     p.add_argument("--render-quality", choices=["fast", "full"], default="fast", help="fast: no shadows/multisampling")
     p.add_argument("--noise", type=float, default=0.0, help="std (m) of expert waypoint jitter for diversity (default 0)")
+    p.add_argument("--dart", type=float, default=0.0,
+                   help="std (rad) of a smooth offset on the arm targets the expert executes; the recorded actions stay the expert's (default 0)")
     p.add_argument("--episodes-per-shard", type=int, default=10)
     p.add_argument("--jpeg-quality", type=int, default=90)
     p.add_argument("--workers", type=int, default=1, help="worker processes (spawned; each builds its own env)")
@@ -56,10 +58,12 @@ def main() -> int:
 
     if args.episodes < 1 or args.episodes_per_shard < 1 or args.workers < 1:
         raise ConfigError("--episodes, --episodes-per-shard and --workers must be >= 1")
+    if not args.dart >= 0:
+        raise ConfigError(f"--dart must be >= 0 (rad), got {args.dart}")
     task = {"name": args.task, "cameras": args.cameras, "resolution": args.resolution, "render_quality": args.render_quality}
     TASKS.validate(task, where="--task")  # fail on a bad name or camera before spawning anything
     spec = RecordSpec(task=task, episodes=args.episodes, episodes_per_shard=args.episodes_per_shard,
-                      noise=args.noise, jpeg_quality=args.jpeg_quality, workers=args.workers,
+                      noise=args.noise, dart=args.dart, jpeg_quality=args.jpeg_quality, workers=args.workers,
                       setup=load_builtins)
     start = time.time()
     with progress_bar(total=args.episodes, desc=f"recording {args.task}", unit="ep") as bar:

@@ -63,6 +63,10 @@ class RecordSpec:
     episodes: int = 50
     episodes_per_shard: int = 10
     noise: float = 0.0  # std (m) of waypoint jitter for demo diversity
+    # DART-style perturbation: std (rad) of a smooth offset added to the arm joint targets the replay
+    # executes, while the clean expert targets are what gets recorded as the action; 0 = off
+    dart: float = 0.0
+    dart_steps: int = 10  # correlation time of that offset, in control steps
     jpeg_quality: int = 90
     workers: int = 1
     # Run first in every spawned recording worker (they start with empty registries), e.g.
@@ -94,14 +98,41 @@ def _worker_init(task_node: dict[str, Any], setup: Callable[[], object] | None =
         _WORKER["error"] = err
 
 
-def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, ee=None) -> tuple[Episode, bool]:
-    """Plan the expert in end-effector space, replay it in joint space, record what the replay saw."""
+def dart_offsets(seed: int, length: int, std: float, steps: int) -> np.ndarray:
+    """(length, 14) offsets for the executed joint targets: a stationary AR(1) process of standard
+    deviation ``std`` and correlation time ``steps`` on the 12 arm joints, none on the grippers (a jittered
+    gripper command drops the object; the point is to visit states beside the demonstrated path)."""
+    from bikc.robot import ARM, JOINTS
+
+    out = np.zeros((length, JOINTS), dtype=np.float32)
+    if std <= 0:
+        return out
+    rng = np.random.default_rng([seed, 2])
+    rho = float(np.exp(-1.0 / max(steps, 1)))
+    arm = [j for j in range(JOINTS) if j % ARM != ARM - 1]
+    x = rng.normal(0.0, std, size=len(arm))
+    for t in range(length):
+        out[t, arm] = x
+        x = rho * x + np.sqrt(1 - rho**2) * rng.normal(0.0, std, size=len(arm))
+    return out
+
+
+def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, ee=None, dart: float = 0.0,
+                   dart_steps: int = 10) -> tuple[Episode, bool]:
+    """Plan the expert in end-effector space, replay it in joint space, record what the replay saw.
+
+    With ``dart`` > 0 the replay executes the expert's joint targets plus a smooth random offset
+    (:func:`dart_offsets`), and the recorded action stays the expert's own target: from the displaced
+    states the demonstration shows the targets that lead back to the expert's path (DART, Laskey et al.
+    2017), which a policy needs once its own errors take it off that path."""
     from bikc.envs.experts import EXPERT_VERSION, plan_episode
     from bikc.envs.metrics import episode_stages
 
     plan = plan_episode(env, seed, noise=noise, ee=ee)
     obs = env.reset(seed)
     T = len(plan.actions)
+    offsets = dart_offsets(seed, T, dart, dart_steps)
+    executed = plan.actions + offsets
     keys = ("qpos", "qvel", "object_state", "contacts", "stages")
     arrays = {k: [] for k in keys}
     frames: dict[str, list[bytes]] = {c: [] for c in env.cfg.cameras}
@@ -110,9 +141,11 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
             arrays[k].append(obs[k])
         for c in env.cfg.cameras:
             frames[c].append(encode_jpeg(obs["images"][c], jpeg_quality))
-        obs = env.step(plan.actions[t])
+        obs = env.step(executed[t])
     stacked = {k: np.stack(v) for k, v in arrays.items()}
     stacked["action"] = plan.actions.astype(np.float32)
+    if dart > 0:  # what was added to the executed targets: keyposes are read without it (bikc.keyposes.label)
+        stacked["dart_offset"] = offsets
     # Success judged on the states after each action (o_1 .. o_T), the final state included.
     after = np.concatenate([stacked["stages"][1:], obs["stages"][None]], axis=0)
     result = episode_stages(after, env.cfg.stage_min_steps)
@@ -134,6 +167,8 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
         "source": "scripted",
         "expert_version": EXPERT_VERSION,
         "noise": float(noise),
+        **({"dart": float(dart), "dart_steps": int(dart_steps)} if dart > 0 else {}),
+        **({"mode": env.demo_mode(seed)} if env.demo_mode(seed) is not None else {}),  # a multi-modal task's
         "mujoco": _mujoco_version(),
     }
     key = f"{env.name}_{seed:09d}"
@@ -146,11 +181,11 @@ def _mujoco_version() -> str:
     return mujoco.__version__
 
 
-def _record_job(args: tuple[int, float, int]) -> tuple[int, Episode | None, bool]:
-    seed, noise, quality = args
+def _record_job(args: tuple[int, float, int, float, int]) -> tuple[int, Episode | None, bool]:
+    seed, noise, quality, dart, dart_steps = args
     if "error" in _WORKER:
         raise _WORKER["error"]
-    ep, ok = record_episode(_WORKER["env"], seed, noise, quality, ee=_WORKER["ee"])
+    ep, ok = record_episode(_WORKER["env"], seed, noise, quality, ee=_WORKER["ee"], dart=dart, dart_steps=dart_steps)
     return seed, (ep if ok else None), ok
 
 
@@ -218,6 +253,9 @@ def record_dataset(
 
     out = Path(out)
     entry, task_cfg = TASKS.validate(spec.task, where="task")
+    if getattr(task_cfg, "variant", None):
+        raise DataError(f"task.variant {list(task_cfg.variant)} is for evaluation only (tools/eval.py --run RUN "
+                        f"task.variant=[...]); demonstrations are recorded without it")
     spec.task = {"name": entry.name, **dataclasses.asdict(task_cfg)}  # every setting, defaults included
     spec_dict = {
         "task": spec.task,
@@ -226,6 +264,8 @@ def record_dataset(
         "noise": spec.noise,
         "jpeg_quality": spec.jpeg_quality,
         "format_version": FORMAT_VERSION,
+        # only when on, so recordings made before the option existed still match their spec
+        **({"dart": spec.dart, "dart_steps": spec.dart_steps} if spec.dart > 0 else {}),
     }
     if (out / MANIFEST).is_file() and not overwrite:
         manifest = read_manifest(out)
@@ -335,7 +375,7 @@ def _collect_shard(run, index: int, needed: int, spec: RecordSpec, tick) -> tupl
         batch = max(needed - len(kept), spec.workers)
         if next_seed + batch > base + SEED_BLOCK:
             raise DataError(f"shard {index}: the expert failed on too many seeds of its block; check the task setup")
-        jobs = [(s, spec.noise, spec.jpeg_quality) for s in range(next_seed, next_seed + batch)]
+        jobs = [(s, spec.noise, spec.jpeg_quality, spec.dart, spec.dart_steps) for s in range(next_seed, next_seed + batch)]
         next_seed += batch
         for _seed, ep, ok in run(jobs):
             if len(kept) >= needed:  # a speculative attempt of a parallel batch, not needed: not counted

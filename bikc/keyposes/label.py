@@ -25,6 +25,24 @@ from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
 from bikc.keyposes.settings import KeyposeSection, validate_section  # noqa: F401  - re-exported
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
 
+# Control steps between a perturbed target and the joints showing it. Measured on Transfer Cube (6 seeds,
+# data.dart 0.02): the poses less the offset miss the clean replay's by 0.028 per arm at lag 0, 0.018 at
+# lag 2, 0.025 at lag 4 (0.046 without the correction).
+DART_LAG = 2
+
+
+def keypose_poses(ep: Episode) -> np.ndarray:
+    """The joint values keyposes are read from: the observed ``qpos``, less the perturbation a DART-style
+    recording (``data.dart``) added to the executed targets at that step (``dart_offset``), so that a
+    keypose is the pose the expert aimed for, not the random displacement it happened to carry."""
+    qpos = ep.arrays["qpos"]
+    offset = ep.arrays.get("dart_offset")
+    if offset is None:
+        return qpos
+    # the joints trail their targets: the offset of DART_LAG steps earlier is the one qpos shows now
+    lagged = np.concatenate([np.zeros_like(offset[:DART_LAG]), offset[:-DART_LAG]], axis=0)  # none shows at t = 0
+    return qpos - lagged
+
 
 def load_preset(preset: str | Path | None, task: str | None, overrides: list[str], repo: Path) -> KeyposeSection:
     """Keypose settings from ``preset`` (default ``configs/keyposes/<task>.yaml`` under ``repo``, else the
@@ -81,7 +99,8 @@ class Labeller:
         if seq.length != sig.length:
             raise DataError(f"episode {ep.key}: the identifier gave {seq.length} contact graphs for {sig.length} steps")
         coord = identify_coordination(seq, s.principles, s.handover_max_gap, s.fill_gap)
-        merged = enforce_bimanual_gap(self.merge(raw, coord.mask, ep.arrays["qpos"]), ep.arrays["qpos"], s.bimanual_min_gap)
+        poses = keypose_poses(ep)
+        merged = enforce_bimanual_gap(self.merge(raw, coord.mask, poses), poses, s.bimanual_min_gap)
         warnings = []
         for arm, steps in raw.items():
             if len(steps) <= 2:
