@@ -11,9 +11,12 @@ NumPy on either side; arrays are loaded with ``allow_pickle=False``, so a reques
     history), so several robots or sim workers can share one server. JSON ``{"episode": k}``.
 ``POST /act`` (header ``X-Bikc-Client: <name>``, body: an ``.npz``)
     One control step. Arrays: ``qpos`` (14,) float (6 joints and the normalized gripper per arm, ALOHA's
-    order: left then right), ``images/<camera>`` (H, W, 3) uint8 for every camera ``/info`` lists,
+    order: left then right), ``images/<camera>`` (H, W, 3) uint8 RGB for every camera ``/info`` lists, at
+    ``/info``'s resolution or larger with the same aspect ratio (a 480x640 camera frame for a 120x160
+    policy: the server scales it with :func:`bikc.data.shards.resize_image`, as the import did),
     ``object_state`` when ``/info`` says the policy reads it. Answer: an ``.npz`` with ``action`` (14,)
-    float32 and the header ``X-Bikc-Inference-Ms``. The first ``/act`` after ``/reset`` is step 0.
+    float32, and the headers ``X-Bikc-Inference-Ms`` (the policy's time on this step) and
+    ``X-Bikc-Network-Calls`` (how many network passes it made: 0 while it plays a queued chunk). The first ``/act`` after ``/reset`` is step 0.
 
 Errors are JSON ``{"error": "..."}`` with status 400 (a bad request: the message names the array and
 what was expected) or 409 (``/act`` before ``/reset``).
@@ -97,6 +100,7 @@ class PolicyService:
         return entry
 
     def act(self, client: str, arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, float]:
+        from bikc.data.shards import DataError, resize_image
         from bikc.policy.base import one_env_batch
 
         entry = self.session(client)
@@ -110,18 +114,25 @@ class PolicyService:
         for cam in self.cameras:
             img = arrays.get(f"images/{cam}")
             h, w = self.info["resolution"]
-            if img is None or img.shape != (h, w, 3) or img.dtype != np.uint8:
+            if img is None or img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
                 got = "none" if img is None else f"{img.shape} {img.dtype}"
-                raise BadRequest(f"'images/{cam}' must be a ({h}, {w}, 3) uint8 image, got {got}")
-            images[cam] = img
+                raise BadRequest(f"'images/{cam}' must be an (H, W, 3) uint8 RGB image ({h}x{w}, or the same "
+                                 f"aspect ratio: it is scaled as the training data were), got {got}")
+            try:
+                images[cam] = resize_image(img, (h, w), f"'images/{cam}'")
+            except DataError as err:
+                raise BadRequest(str(err)) from None
         obj = arrays.get("object_state")
         if self.object_state and (obj is None or obj.size == 0):
             raise BadRequest("this policy reads 'object_state' (the objects' poses); send it")
         batch = one_env_batch(qpos, entry["t"], obj, images)
+        policy = entry["policy"]
         with self.lock:
+            calls = len(policy.inference_log()[0])
             tic = time.perf_counter()
-            action = np.asarray(entry["policy"].act(batch), dtype=np.float32)[0]
+            action = np.asarray(policy.act(batch), dtype=np.float32)[0]
             ms = (time.perf_counter() - tic) * 1000.0
+            entry["network_calls"] = len(policy.inference_log()[0]) - calls
         entry["t"] += 1
         return action, ms
 
@@ -162,7 +173,8 @@ def make_server(service: PolicyService, host: str = "127.0.0.1", port: int = 876
                     service.session(client)  # an episode first, then the body
                     action, ms = service.act(client, decode_npz(body))
                     self._send(200, encode_npz(action=action), "application/octet-stream",
-                               {"X-Bikc-Inference-Ms": f"{ms:.3f}"})
+                               {"X-Bikc-Inference-Ms": f"{ms:.3f}",
+                                "X-Bikc-Network-Calls": str(service.clients[client]["network_calls"])})
                 else:
                     self._json(404, {"error": f"no such endpoint {self.path}: GET /info, POST /reset, POST /act"})
             except BadRequest as err:

@@ -13,7 +13,8 @@ REPO = Path(__file__).resolve().parents[1]
 MAIN = REPO / "configs" / "bikc_plus.yaml"
 
 
-RUN_CONFIGS = sorted([*(REPO / "configs").glob("*.yaml"), *(REPO / "configs" / "state").glob("*.yaml")])
+RUN_FOLDERS = ("state", "real")  # folders of whole run configs (the others hold fragments)
+RUN_CONFIGS = sorted([*(REPO / "configs").glob("*.yaml"), *(p for f in RUN_FOLDERS for p in (REPO / "configs" / f).glob("*.yaml"))])
 
 
 @pytest.mark.parametrize("path", RUN_CONFIGS, ids=lambda p: str(p.relative_to(REPO / "configs")))
@@ -47,7 +48,7 @@ def test_every_state_config_builds_its_models(path):
         assert k.shape == (2, 14) and p.shape == (2,)
 
 
-@pytest.mark.parametrize("path", sorted(p for p in (REPO / "configs").glob("*/*.yaml") if p.parent.name != "state"),
+@pytest.mark.parametrize("path", sorted(p for p in (REPO / "configs").glob("*/*.yaml") if p.parent.name not in RUN_FOLDERS),
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_every_fragment_validates(path):
     node = validate_fragment(path)
@@ -174,7 +175,7 @@ def test_a_method_file_holds_only_what_differs_from_its_base(tmp_path):
 
 def test_shipped_method_files_are_short():
     """Every method file but BiKC+'s names bikc_plus.yaml as its base and holds only its differences."""
-    for folder in (REPO / "configs", REPO / "configs" / "state"):
+    for folder in (REPO / "configs", *(REPO / "configs" / f for f in RUN_FOLDERS)):
         for path in folder.glob("*.yaml"):
             if path.stem == "bikc_plus":
                 continue

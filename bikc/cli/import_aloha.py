@@ -3,6 +3,7 @@
 Examples:
   python tools/import_aloha.py --src ~/aloha_data/pick_cup --out data/pick_cup
   python tools/import_aloha.py --src ~/aloha_data/pick_cup --out data/pick_cup --cameras cam_high,cam_left_wrist
+  python tools/import_aloha.py --src ~/aloha_data/cup_insertion --out data/cup_insertion --task aloha_real --resize 120x160
   python tools/import_aloha.py --src ~/act/sim_transfer_cube_scripted --out data/act_transfer --task transfer_cube
   python tools/import_aloha.py --export --src data/transfer_cube --out /tmp/act_format [--compress]
 """
@@ -13,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from bikc.cli.common import console_script, setup_logging
+from bikc.cli.record_demos import parse_resolution
 
 
 def main() -> int:
@@ -24,6 +26,8 @@ def main() -> int:
     p.add_argument("--task", default=None,
                    help="the task the episodes show: a sim task (transfer_cube, insertion: its keypose presets and "
                         "evaluation apply) or a name for a real one (default: the files' task attribute, else 'aloha')")
+    p.add_argument("--resize", type=parse_resolution, default=None,
+                   help="HEIGHTxWIDTH: scale every frame to this size (e.g. 120x160 for the real rig's 480x640 cameras)")
     p.add_argument("--episodes-per-shard", type=int, default=10)
     p.add_argument("--overwrite", action="store_true", help="replace the shards of a non-empty --out")
     p.add_argument("--export", action="store_true", help="write a bikc dataset back out as ALOHA HDF5 files")
@@ -46,7 +50,7 @@ def main() -> int:
     files = find_episode_files(args.src)
     with progress_bar(total=len(files), desc="importing", unit="ep") as bar:
         manifest = import_aloha(args.src, args.out, cameras, args.episodes_per_shard, args.overwrite, advance=bar.update,
-                                task=args.task)
+                                task=args.task, resize=args.resize)
     print(f"{describe_import(manifest)} in {len(manifest['shards'])} shards -> {args.out}")
     return 0
 

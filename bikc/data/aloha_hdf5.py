@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from bikc.data.shards import DataError, Episode, check_finite, decode_jpeg, encode_jpeg
+from bikc.data.shards import DataError, Episode, check_finite, decode_jpeg, encode_jpeg, resize_image
 from bikc.robot import JOINTS
 
 JOINT_DIM = JOINTS
@@ -70,8 +70,10 @@ def _strip_padding(row: np.ndarray) -> bytes:
     return data[: end + 2]
 
 
-def read_aloha_episode(path: str | Path, cameras: Sequence[str] | None = None, jpeg_quality: int = 90) -> Episode:
-    """Read one ALOHA HDF5 episode into an Episode (frames kept as JPEG bytes)."""
+def read_aloha_episode(path: str | Path, cameras: Sequence[str] | None = None, jpeg_quality: int = 90,
+                       resize: Sequence[int] | None = None) -> Episode:
+    """Read one ALOHA HDF5 episode into an Episode (frames kept as JPEG bytes); with ``resize``
+    [height, width] every frame is scaled to that size (:func:`bikc.data.shards.resize_image`)."""
     h5py = _h5py()
     path = Path(path)
     try:
@@ -124,6 +126,13 @@ def read_aloha_episode(path: str | Path, cameras: Sequence[str] | None = None, j
                     f"{path}: '{key}' has shape {ds.shape} ({ds.dtype}); expected raw (T, H, W, 3) uint8 frames "
                     f"or JPEG-compressed (T, L) uint8 rows"
                 )
+            if resize is not None and tuple(shape) != tuple(resize):
+                try:
+                    frames[cam] = [encode_jpeg(resize_image(decode_jpeg(b), resize, f"'{key}'"), jpeg_quality)
+                                   for b in frames[cam]]
+                except DataError as err:
+                    raise DataError(f"{path}: {err}") from None
+                shape = tuple(resize)
             if resolution is None:
                 resolution = [int(shape[0]), int(shape[1])]
         meta: dict[str, Any] = {
@@ -183,15 +192,18 @@ def import_aloha(
     overwrite: bool = False,
     advance=None,
     task: str | None = None,
+    resize: Sequence[int] | None = None,
 ) -> dict[str, Any]:
     """Import every episode file under ``src`` into shards in ``out``. ``task`` names the task the
     episodes show (a simulated task such as ``transfer_cube``, whose keypose presets and evaluation then
-    apply, or a name for a real one); without it, the files' own ``task`` attribute or ``aloha``. On an
-    error nothing this run wrote is left behind, and no manifest is written."""
+    apply, ``aloha_real`` for the real rig, or a name of your own); without it, the files' own ``task``
+    attribute or ``aloha``. ``resize`` [height, width] scales every frame (the real rig records 480x640;
+    the paper trains on 120x160). On an error nothing this run wrote is left behind, and no manifest
+    is written."""
     from bikc.data.imports import write_imported
 
     files = find_episode_files(src)
-    return write_imported((read_aloha_episode(p, cameras) for p in files), out, source="aloha_hdf5", src=src,
+    return write_imported((read_aloha_episode(p, cameras, resize=resize) for p in files), out, source="aloha_hdf5", src=src,
                           episodes_per_shard=episodes_per_shard, overwrite=overwrite, task=task, advance=advance)
 
 

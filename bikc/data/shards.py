@@ -77,6 +77,24 @@ def decode_jpeg(data: bytes) -> np.ndarray:
     return img[..., ::-1].copy()
 
 
+def resize_image(rgb: np.ndarray, size: Sequence[int], what: str = "image") -> np.ndarray:
+    """``rgb`` (H, W, 3) at ``size`` [height, width]: area-averaged when shrinking (as ALOHA pipelines
+    downscale their 480x640 cameras), linear when enlarging. The import of a dataset and the policy
+    server use this one function, so a deployed policy sees its frames exactly as it was trained on
+    them. A different aspect ratio (more than 2%) is refused rather than distorted."""
+    import cv2
+
+    h, w = int(size[0]), int(size[1])
+    if rgb.shape[:2] == (h, w):
+        return rgb
+    src_h, src_w = rgb.shape[:2]
+    if abs((src_w / src_h) / (w / h) - 1) > 0.02:
+        raise DataError(f"{what} is {src_h}x{src_w}, which does not scale to {h}x{w} (another aspect ratio); "
+                        f"crop it to {w}:{h} first")
+    inter = cv2.INTER_AREA if h < src_h else cv2.INTER_LINEAR
+    return cv2.resize(np.ascontiguousarray(rgb), (w, h), interpolation=inter)
+
+
 def pack_frames(frames: Sequence[bytes]) -> bytes:
     """Many JPEG blobs in one container: magic, count (uint32), lengths (uint32 each), data."""
     head = FRAMES_MAGIC + struct.pack("<I", len(frames)) + struct.pack(f"<{len(frames)}I", *map(len, frames))

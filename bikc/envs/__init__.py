@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from bikc.envs import tasks  # noqa: F401  (registration)
+from bikc.envs import real, tasks  # noqa: F401  (registration)
 from bikc.envs.aloha import CAMERAS, FPS, AlohaTask, TaskConfig
 
 __all__ = ["CAMERAS", "FPS", "AlohaTask", "TaskConfig"]
