@@ -87,7 +87,44 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: EvaluateSection, video_dir
     kp = keypose_summary(episodes)
     if kp:
         out["keyposes"] = kp
+    modes = mode_summary(episodes, getattr(entry.cls, "modes", None))
+    if modes:
+        out["modes"] = modes
     return out
+
+
+def mode_summary(episodes: Sequence[dict[str, Any]], modes: Sequence[str] | None) -> dict[str, Any] | None:
+    """A multi-modal task's rollouts by the behaviour mode they took (the paper's Table III): per mode
+    (and "none": neither arm touched the object) its share of all rollouts and the success rate of those
+    rollouts. None for a task with one mode."""
+    if not modes:
+        return None
+    n = len(episodes)
+    out = {}
+    for m in [*modes, None]:
+        mine = [e for e in episodes if e.get("mode") == m]
+        out[m or "none"] = {"rollouts": len(mine), "share": len(mine) / n if n else None,
+                            "success": float(np.mean([e["success"] for e in mine])) if mine else None}
+    return out
+
+
+def modes_table(rows: Sequence[dict[str, Any]]) -> str:
+    """Rows with ``results.modes``: per method, the share of rollouts in each mode and the success in it."""
+    rows = [r for r in rows if r["results"].get("modes")]
+    if not rows:
+        return ""
+    modes = list(rows[0]["results"]["modes"])
+    head = ["method", *[f"{m} (% of rollouts)" for m in modes], *[f"success in {m} (%)" for m in modes if m != "none"]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def pct(x: float | None) -> str:
+        return "–" if x is None else f"{100 * x:.0f}"
+
+    for r in rows:
+        md = r["results"]["modes"]
+        lines.append("| " + " | ".join([r["method"], *[pct(md[m]["share"]) for m in modes],
+                                        *[pct(md[m]["success"]) for m in modes if m != "none"]]) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def keypose_summary(episodes: Sequence[dict[str, Any]]) -> dict[str, Any] | None:

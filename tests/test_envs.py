@@ -156,3 +156,99 @@ def test_noise_injection_varies_the_demo_and_keeps_it_valid():
     assert np.abs(noisy - base).max() > 1e-3  # the waypoints moved
     np.testing.assert_array_equal(noisy, again)  # noise is seeded: deterministic per (seed, noise)
     assert check_seed(env, 4, EndEffectorSim(type(env)), noise=0.01)[1]
+
+
+def test_dart_recording_executes_perturbed_targets_and_records_the_experts():
+    """data.dart: the replay runs the expert's targets plus a smooth offset on the arm joints; the recorded
+    actions are the expert's own, the offset is kept, and keyposes are read from the poses less it."""
+    from bikc.data.record import dart_offsets, record_episode
+    from bikc.envs.experts import EndEffectorSim
+    from bikc.keyposes.label import DART_LAG, keypose_poses
+
+    off = dart_offsets(3, 4000, 0.02, 10)
+    assert np.all(off[:, [6, 13]] == 0) and abs(off[:, :6].std() - 0.02) < 0.004  # stationary std, grippers untouched
+    lag1 = np.mean(off[1:, 0] * off[:-1, 0]) / off[:, 0].var()
+    assert 0.85 < lag1 < 0.95  # correlation exp(-1/10) = 0.905 from one step to the next
+    np.testing.assert_array_equal(off, dart_offsets(3, 4000, 0.02, 10))  # seeded
+
+    env = make("transfer_cube", cameras=[])
+    ee = EndEffectorSim(type(env))
+    clean, _ = record_episode(env, 1, ee=ee)
+    ep, _ = record_episode(env, 1, ee=ee, dart=0.02)
+    np.testing.assert_array_equal(ep.arrays["action"], clean.arrays["action"])  # the expert's targets
+    assert "dart_offset" not in clean.arrays and ep.meta["dart"] == 0.02
+    moved = np.linalg.norm(ep.arrays["qpos"][:, :6] - clean.arrays["qpos"][:, :6], axis=1).mean()
+    assert moved > 0.02  # the states left the demonstrated path
+    poses = keypose_poses(ep)
+    np.testing.assert_allclose(poses[DART_LAG:], ep.arrays["qpos"][DART_LAG:] - ep.arrays["dart_offset"][:-DART_LAG], rtol=0, atol=1e-6)
+    back = np.linalg.norm(poses[:, :6] - clean.arrays["qpos"][:, :6], axis=1).mean()
+    assert back < 0.6 * moved  # less the offset, the poses are nearer the expert's own
+
+
+@pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
+def test_variants_change_the_objects_and_add_distractors(task):
+    from bikc.envs.variants import DISTRACTOR_REGION
+
+    plain = make(task)
+    base = plain.reset(1_000_000_000)
+    colour = make(task, variant=["colour"])
+    geom = next(iter(colour.variant_colours))
+    assert not np.allclose(colour.physics.named.model.geom_rgba[geom], plain.physics.named.model.geom_rgba[geom])
+    assert not np.array_equal(colour.reset(1_000_000_000)["images"]["top"], base["images"]["top"])
+    size = make(task, variant=["size"], object_scale=0.8)
+    np.testing.assert_allclose(size.physics.named.model.geom_size[geom], 0.8 * plain.physics.named.model.geom_size[geom])
+    obs = size.reset(1_000_000_000)
+    np.testing.assert_allclose(obs["object_state"][2::7], 0.8 * base["object_state"][2::7], atol=1e-3)  # resting lower
+    np.testing.assert_allclose(obs["object_state"][0:2], base["object_state"][0:2], atol=1e-3)  # at the same place
+    dis = make(task, variant=["distractors"], distractors=3)
+    assert dis.physics.model.nq == plain.physics.model.nq + 3 * 7
+    obs = dis.reset(1_000_000_000)
+    np.testing.assert_array_equal(obs["object_state"], base["object_state"])  # the state configs' input is unchanged
+    start = [dis.physics.named.data.xpos[f"distractor_{i}"].copy() for i in range(3)]
+    (x0, x1), (y0, y1) = DISTRACTOR_REGION
+    assert all(x0 <= p[0] <= x1 and y0 <= p[1] <= y1 for p in start)
+    for _ in range(30):
+        obs = dis.step(obs["qpos"])
+    assert all(np.linalg.norm(dis.physics.named.data.xpos[f"distractor_{i}"] - start[i]) < 2e-3 for i in range(3))  # at rest
+    assert dis.contacts.pairs == plain.contacts.pairs and obs["contacts"].shape == base["contacts"].shape  # no task entity
+    other = make(task, variant=["distractors"], distractors=3)
+    other.reset(1_000_000_001)
+    assert not np.allclose(other.physics.named.data.xpos["distractor_0"], start[0])  # placed by the seed
+
+
+def test_variant_errors_and_recording_refuses_them(tmp_path):
+    from bikc.data.record import RecordSpec, record_dataset
+    from bikc.data.shards import DataError
+
+    with pytest.raises(Exception, match=r"unknown task.variant \['shiny'\]"):
+        TASKS.validate({"name": "transfer_cube", "variant": ["shiny"]}, where="task")
+    with pytest.raises(DataError, match="evaluation only"):
+        record_dataset(RecordSpec(task={"name": "transfer_cube", "cameras": [], "variant": ["size"]}, episodes=1), tmp_path / "d")
+    assert not (tmp_path / "d").exists()
+
+
+def test_multi_modal_task_records_both_modes_and_detects_the_one_a_rollout_took():
+    env = make("transfer_cube_modes", cameras=[], mode_ratio=0.5)
+    modes = [env.demo_mode(s) for s in range(200)]
+    assert set(modes) == {"right_first", "left_first"} and 0.4 < modes.count("right_first") / 200 < 0.6
+    assert make("transfer_cube_modes", cameras=[], mode_ratio=1.0).demo_mode(7) == "right_first"
+    for seed in (modes.index("right_first"), modes.index("left_first")):
+        plan, obs = replay(env, seed)
+        flags = np.stack([o["stages"] for o in obs[1:]])
+        assert episode_stages(flags, env.cfg.stage_min_steps).success, seed  # grasp, lift, handed over
+        assert env.behaviour_mode() == modes[seed]
+        env.reset(seed)
+        assert env.behaviour_mode() is None  # a new episode forgets the last one's mode
+
+
+def test_mode_summary_and_table():
+    from bikc.results import mode_summary, modes_table
+
+    eps = [{"mode": "right_first", "success": True}, {"mode": "right_first", "success": False},
+           {"mode": "left_first", "success": True}, {"mode": None, "success": False}]
+    s = mode_summary(eps, ("right_first", "left_first"))
+    assert s["right_first"] == {"rollouts": 2, "share": 0.5, "success": 0.5}
+    assert s["none"]["rollouts"] == 1 and s["left_first"]["success"] == 1.0
+    assert mode_summary(eps, None) is None
+    table = modes_table([{"method": "cp", "results": {"modes": s}}])
+    assert "| cp | 50 | 25 | 25 | 50 | 100 |" in table

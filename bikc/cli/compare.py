@@ -98,7 +98,7 @@ def main() -> int:
     import os
 
     from bikc.files import atomic_write_text
-    from bikc.results import TABLE_NOTE, bar_chart, markdown_table
+    from bikc.results import TABLE_NOTE, bar_chart, markdown_table, modes_table
 
     rows = find_runs(args.paths, args.evals, args.run_name)
     by_task: dict[str, list[dict]] = {}
@@ -113,6 +113,9 @@ def main() -> int:
     for task, task_rows in by_task.items():
         task_rows = with_seed_means(task_rows)
         text += f"## {task}\n\n" + markdown_table(task_rows) + "\n"
+        modes = modes_table(task_rows)
+        if modes:  # a multi-modal task: the behaviour modes the rollouts took (the paper's Table III)
+            text += "Behaviour modes (the first gripper to touch the object):\n\n" + modes + "\n"
         png = bar_chart(task_rows, stem.with_name(f"{stem.name}_{task}.png"), title=f"{task}: success per stage")
         text += f"![{task}]({png.name})\n\n"
         text += "Runs: " + ", ".join(f"`{r['run']}`" for r in task_rows if "run" in r) + "\n\n"

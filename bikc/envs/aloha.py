@@ -71,8 +71,24 @@ class TaskConfig:
     # A stage counts as reached once its predicate holds this many consecutive steps (robust to the
     # one-step contact flicker of a held object).
     stage_min_steps: int = 3
+    # Evaluation-only generalization variants (bikc/envs/variants.py): any of colour, size, distractors
+    variant: list[str] = field(default_factory=list)
+    object_scale: float = 0.8  # the size variant's scale of the task's objects
+    distractors: int = 3  # the distractors variant's number of objects
+    # Multi-modal tasks (transfer_cube_modes): the share of demonstrations in the first behaviour mode
+    mode_ratio: float = 0.5
 
     def __post_init__(self) -> None:
+        from bikc.envs.variants import VARIANTS
+
+        bad_variant = [v for v in self.variant if v not in VARIANTS]
+        if bad_variant:
+            raise ValueError(f"unknown task.variant {bad_variant}; choose from {list(VARIANTS)}")
+        if not 0.0 <= self.mode_ratio <= 1.0:
+            raise ValueError(f"task.mode_ratio must lie in [0, 1], got {self.mode_ratio}")
+        if not 0.3 <= self.object_scale <= 2.0 or not 0 <= self.distractors <= 8:
+            raise ValueError(f"task.object_scale must lie in [0.3, 2] and task.distractors in [0, 8], got "
+                             f"{self.object_scale} / {self.distractors}")
         bad = [c for c in self.cameras if c not in CAMERAS]
         if bad:
             raise ValueError(f"unknown camera(s) {bad}; the model has {list(CAMERAS)}")
@@ -141,13 +157,21 @@ class AlohaTask:
     entities: tuple[str, ...] = ()
     stages: tuple[str, ...] = ()
     object_dim: int = 0  # length of the object-state vector (7 per free body: position + quaternion)
+    object_bodies: tuple[str, ...] = ()  # the bodies of the task's objects (what the size variant scales)
+    variant_colours: dict[str, list[float]] = {}  # geom -> rgba under the colour variant
 
     def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
         self.cfg = cfg or TaskConfig()
         ensure_gl()
         from dm_control import mujoco  # after ensure_gl: MuJoCo reads MUJOCO_GL on import
 
-        self.physics = mujoco.Physics.from_xml_path(str(assets_dir() / self.xml))
+        if self.cfg.variant:
+            from bikc.envs.variants import build_physics
+
+            self.physics = build_physics(str(assets_dir() / self.xml), list(self.cfg.variant), self.variant_colours,
+                                         self.object_bodies, self.cfg.object_scale, self.cfg.distractors)
+        else:
+            self.physics = mujoco.Physics.from_xml_path(str(assets_dir() / self.xml))
         configure_rendering(self.physics, self.cfg.render_quality)
         self.n_substeps = int(round(DT / self.physics.model.opt.timestep))
         self.contacts = ContactMap(self.physics, self.entities, self.geom_entity)
@@ -177,6 +201,10 @@ class AlohaTask:
         raise BikcError(f"task '{cls.name}' has no scripted expert to record demonstrations with: give data.path "
                         f"(e.g. episodes imported with tools/import_aloha.py), or implement {cls.__name__}.expert_plan")
 
+    def demo_mode(self, seed: int) -> str | None:
+        """The behaviour mode the scripted expert shows for ``seed`` (multi-modal tasks; None: one mode)."""
+        return None
+
     def touching(self, geom_pairs: set[frozenset[str]]) -> set[tuple[str, str]]:
         """Sorted entity pairs in contact, from unordered geom-name pairs."""
         out = set()
@@ -189,17 +217,34 @@ class AlohaTask:
 
     # -- episode ------------------------------------------------------------------------------
     def object_pose_for_seed(self, seed: int) -> np.ndarray:
-        return self.sample_objects(np.random.default_rng(seed))
+        pose = self.sample_objects(np.random.default_rng(seed))
+        if "size" in self.cfg.variant:  # the same positions, resting at the scaled objects' height
+            pose = pose.copy()
+            pose[2::7] *= self.cfg.object_scale
+        return pose
 
     def reset(self, seed: int) -> dict[str, Any]:
         self.seed = int(seed)
         self.t = 0
-        place_robot_and_objects(self.physics, self.object_pose_for_seed(seed))
+        pose = self.object_pose_for_seed(seed)
+        if "distractors" in self.cfg.variant and self.cfg.distractors:  # their free joints follow the objects'
+            pose = np.concatenate([pose, self._distractor_poses(seed).reshape(-1)])
+        place_robot_and_objects(self.physics, pose)
         self.physics.data.ctrl[:] = START_ARM_POSE
         # One 2 ms physics step lets resting objects register their table contacts (at exactly zero
         # distance MuJoCo reports none), so the first contact graph is the true initial one.
         self.physics.step(1)
         return self.observe()
+
+    def _distractor_poses(self, seed: int) -> np.ndarray:
+        from bikc.envs.variants import distractor_poses
+
+        model = self.physics.model
+        heights = []
+        for i in range(self.cfg.distractors):
+            g = model.name2id(f"distractor_{i}", "geom")
+            heights.append(model.geom_size[g][2] if model.geom_type[g] == 6 else model.geom_size[g][1])  # 6: box
+        return distractor_poses(seed, self.cfg.distractors, np.asarray(heights))
 
     def step(self, action: np.ndarray) -> dict[str, Any]:
         action = np.asarray(action, dtype=np.float64)

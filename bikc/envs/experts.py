@@ -191,6 +191,39 @@ def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray
     return ExpertPlan(left=left, right=right)
 
 
+def transfer_cube_left_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
+    """Transfer Cube mirrored: the left gripper picks the cube and hands it over to the right one."""
+    cube = obj[:3].copy()
+    (l0, lq0), (r0, rq0) = start
+    jitter = _jitter(rng, noise)
+    meet = np.array([0.0, 0.5, 0.25]) + jitter()
+    l_pick = quat_mul(quat_from_axis_angle([0, 1, 0], 60.0), lq0)  # tilt the left gripper down
+    r_meet = quat_mul(quat_from_axis_angle([1, 0, 0], 90.0), rq0)  # right fingers close vertically
+    grasp = cube + np.array([0.0, 0.0, P["cube_dz"]])
+    left = [
+        _wp(0, l0, lq0, OPEN),
+        *_pick(cube, grasp, facing(l_pick, cube, "left"), jitter),
+        _wp(230, meet, l_pick, CLOSED),
+        _wp(300, meet, l_pick, CLOSED),
+        _wp(315, meet, l_pick, OPEN),
+        _wp(350, meet + [-0.12, 0, 0.02], l_pick, OPEN),
+        _wp(400, meet + [-0.12, 0, 0.02], l_pick, OPEN),
+    ]
+    hand = meet + np.array([-P["hand_dx"], 0.0, P["hand_dz"]])
+    right = [
+        _wp(0, r0, rq0, OPEN),
+        _wp(140, meet + [0.12, 0, 0.0] + jitter(), r_meet, OPEN),
+        _wp(240, meet + [0.10, 0, 0.0], r_meet, OPEN),
+        _wp(270, hand, r_meet, OPEN),
+        _wp(280, hand, r_meet, OPEN),
+        _wp(300, hand, r_meet, CLOSED),
+        _wp(330, hand, r_meet, CLOSED),
+        _wp(370, hand + [0.08, 0, 0.0], r_meet, CLOSED),
+        _wp(400, hand + [0.08, 0, 0.0], r_meet, CLOSED),
+    ]
+    return ExpertPlan(left=left, right=right)
+
+
 def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
     """Left gripper picks the socket, right gripper the peg; both lift, meet, and the peg goes in."""
     peg, socket = obj[:3].copy(), obj[7:10].copy()
@@ -252,7 +285,8 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
     obj = task.object_pose_for_seed(seed)
     start = ee.reset(obj)
     rng = np.random.default_rng([seed, 1]) if noise > 0 else None
-    plan = task.expert_plan(obj, start, rng, noise)  # each task carries its own expert
+    mode = task.demo_mode(seed)  # a multi-modal task's expert picks its behaviour mode by the seed
+    plan = task.expert_plan(obj, start, rng, noise) if mode is None else task.expert_plan(obj, start, rng, noise, mode=mode)
     T = task.cfg.episode_len
     actions = np.zeros((T, JOINTS), dtype=np.float32)
     flags = np.zeros((T, len(task.stages)), dtype=np.uint8)

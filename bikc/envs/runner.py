@@ -171,6 +171,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
         )
         if hasattr(policy, "episode_info"):
             results[-1]["policy"] = policy.episode_info(i)
+        if hasattr(envs[i], "behaviour_mode"):  # multi-modal tasks: the mode this rollout took
+            results[-1]["mode"] = envs[i].behaviour_mode()
         if i in frames and spec.video_dir:
             path = Path(spec.video_dir) / f"rollout_seed{s}.mp4"
             path.parent.mkdir(parents=True, exist_ok=True)

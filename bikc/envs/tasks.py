@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bikc.envs.aloha import AlohaTask, TaskConfig, arm_entity
-from bikc.envs.experts import insertion_plan, transfer_cube_plan
+from bikc.envs.experts import insertion_plan, transfer_cube_left_plan, transfer_cube_plan
 from bikc.registry import TASKS
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -25,6 +25,8 @@ class TransferCube(AlohaTask):
     entities = ("left_gripper", "right_gripper", "table", "cube")
     stages = ("grasp", "lift", "transfer")
     object_dim = 7
+    object_bodies = ("box",)
+    variant_colours = {"red_box": [0.1, 0.7, 0.2, 1.0]}  # a green cube
     CUBE_Z = 0.02  # resting height of the cube centre (ACT samples z = 0.05, mid-air; we place it at rest)
     expert_plan = staticmethod(transfer_cube_plan)
 
@@ -53,6 +55,54 @@ class TransferCube(AlohaTask):
         )
 
 
+@TASKS.register("transfer_cube_modes", config=TaskConfig)
+class TransferCubeModes(TransferCube):
+    """Transfer Cube with multi-modal demonstrations (the paper's Cup Insertion study, Table III, in sim):
+    either the right gripper picks the cube and hands it to the left one (mode ``right_first``, ACT's
+    Transfer Cube) or the left picks it and hands it to the right (``left_first``), in the share
+    ``task.mode_ratio`` : 1 - ratio, drawn per demonstration seed. The cube lies in the middle of the
+    table, where both arms reach it, and where it lies says nothing about the mode: a policy sees the
+    same observations in both and must commit to one. ``behaviour_mode()`` tells which one a rollout
+    took (the first gripper to touch the cube); stage "transfer" is the cube held off the table by the
+    other gripper alone."""
+
+    name = "transfer_cube_modes"
+    modes = ("right_first", "left_first")
+
+    def __init__(self, cfg: TaskConfig | None = None, **kw) -> None:
+        super().__init__(cfg, **kw)
+        self.first_holder: str | None = None
+
+    @staticmethod
+    def sample_objects(rng):
+        return _pose(rng, (-0.06, 0.06), (0.45, 0.6), TransferCube.CUBE_Z)
+
+    def demo_mode(self, seed: int) -> str:
+        return self.modes[0] if np.random.default_rng([seed, 5]).random() < self.cfg.mode_ratio else self.modes[1]
+
+    @staticmethod
+    def expert_plan(obj, start, rng, noise, mode: str = "right_first"):
+        return (transfer_cube_plan if mode == "right_first" else transfer_cube_left_plan)(obj, start, rng, noise)
+
+    def behaviour_mode(self) -> str | None:
+        """The mode this episode took: the first gripper to touch the cube (None: neither did)."""
+        return None if self.first_holder is None else f"{self.first_holder}_first"
+
+    def reset(self, seed: int):
+        self.first_holder = None
+        return super().reset(seed)
+
+    def stage_flags(self, pairs):
+        touch = self.touching(pairs)
+        right = ("cube", "right_gripper") in touch
+        left = ("cube", "left_gripper") in touch
+        on_table = ("cube", "table") in touch
+        if self.first_holder is None and (left or right):
+            self.first_holder = "right" if right else "left"
+        first, other = (right, left) if self.first_holder != "left" else (left, right)
+        return np.array([left or right, (left or right) and not on_table, other and not first and not on_table], dtype=np.uint8)
+
+
 @TASKS.register("insertion", config=TaskConfig)
 class Insertion(AlohaTask):
     """The left arm picks up the socket, the right arm the peg; the peg is inserted in mid-air."""
@@ -63,6 +113,10 @@ class Insertion(AlohaTask):
     entities = ("left_gripper", "right_gripper", "table", "peg", "socket")
     stages = ("grasp", "contact", "insert")
     object_dim = 14
+    object_bodies = ("peg", "socket")
+    # a green peg (and the socket's pin) in a yellow socket
+    variant_colours = {"red_peg": [0.1, 0.7, 0.2, 1.0], "pin": [0.1, 0.7, 0.2, 1.0],
+                       **{f"socket-{i}": [0.95, 0.8, 0.1, 1.0] for i in range(1, 5)}}
     PEG_Z = 0.01
     SOCKET_Z = 0.022
     expert_plan = staticmethod(insertion_plan)

@@ -1,0 +1,13 @@
+# Keypose identification for Transfer Cube with two behaviour modes (the Transfer Cube settings).
+rules:
+  - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}
+  - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
+min_gap: 10
+bimanual_min_gap: 70   # merges keyposes of the two arms closer than this (the later survives)
+identifier: {name: sim_contact}
+merge: {name: coordination}
+principles: [1, 2, 3]
+handover_max_gap: 25
+fill_gap: 5
+objects: [cube]
+surfaces: [table]
