@@ -160,68 +160,50 @@ def _pick(obj_xyz: np.ndarray, grasp: np.ndarray, quat: np.ndarray, jitter) -> l
 
 def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
     """Right gripper picks the cube from above (tilted), meets the left gripper mid-air, hands over."""
-    cube = obj[:3].copy()
-    (l0, lq0), (r0, rq0) = start
-    jitter = _jitter(rng, noise)
-    meet = np.array([0.0, 0.5, 0.25]) + jitter()
-    r_pick = quat_mul(quat_from_axis_angle([0, 1, 0], -60.0), rq0)  # tilt the right gripper down
-    l_meet = quat_mul(quat_from_axis_angle([1, 0, 0], 90.0), lq0)  # left fingers close vertically
-    grasp = cube + np.array([0.0, 0.0, P["cube_dz"]])
-    right = [
-        _wp(0, r0, rq0, OPEN),
-        *_pick(cube, grasp, facing(r_pick, cube, "right"), jitter),
-        _wp(230, meet, r_pick, CLOSED),
-        _wp(300, meet, r_pick, CLOSED),
-        _wp(315, meet, r_pick, OPEN),
-        _wp(350, meet + [0.12, 0, 0.02], r_pick, OPEN),
-        _wp(400, meet + [0.12, 0, 0.02], r_pick, OPEN),
-    ]
-    hand = meet + np.array([P["hand_dx"], 0.0, P["hand_dz"]])
-    left = [
-        _wp(0, l0, lq0, OPEN),
-        _wp(140, meet + [-0.12, 0, 0.0] + jitter(), l_meet, OPEN),
-        _wp(240, meet + [-0.10, 0, 0.0], l_meet, OPEN),
-        _wp(270, hand, l_meet, OPEN),
-        _wp(280, hand, l_meet, OPEN),
-        _wp(300, hand, l_meet, CLOSED),
-        _wp(330, hand, l_meet, CLOSED),
-        _wp(370, hand + [-0.08, 0, 0.0], l_meet, CLOSED),
-        _wp(400, hand + [-0.08, 0, 0.0], l_meet, CLOSED),
-    ]
-    return ExpertPlan(left=left, right=right)
+    return _handover_plan(obj, start, _jitter(rng, noise), picker="right")
 
 
 def transfer_cube_left_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
     """Transfer Cube mirrored: the left gripper picks the cube and hands it over to the right one."""
+    return _handover_plan(obj, start, _jitter(rng, noise), picker="left")
+
+
+def _handover_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], jitter, picker: str) -> ExpertPlan:
+    """The picker gripper takes the cube from above (tilted 60 degrees), meets the other one mid-air with the
+    cube, and lets go once the receiver (fingers closing vertically) holds it; both retreat. ``s`` is the
+    picker's side (+1 right, -1 left): the two modes are mirror images in x."""
     cube = obj[:3].copy()
     (l0, lq0), (r0, rq0) = start
-    jitter = _jitter(rng, noise)
+    s = 1.0 if picker == "right" else -1.0
+    p0, pq0, q0, qq0 = (r0, rq0, l0, lq0) if picker == "right" else (l0, lq0, r0, rq0)
     meet = np.array([0.0, 0.5, 0.25]) + jitter()
-    l_pick = quat_mul(quat_from_axis_angle([0, 1, 0], 60.0), lq0)  # tilt the left gripper down
-    r_meet = quat_mul(quat_from_axis_angle([1, 0, 0], 90.0), rq0)  # right fingers close vertically
+    pick = quat_mul(quat_from_axis_angle([0, 1, 0], -60.0 * s), pq0)  # tilt the picker down
+    receive = quat_mul(quat_from_axis_angle([1, 0, 0], 90.0), qq0)  # the receiver's fingers close vertically
     grasp = cube + np.array([0.0, 0.0, P["cube_dz"]])
-    left = [
-        _wp(0, l0, lq0, OPEN),
-        *_pick(cube, grasp, facing(l_pick, cube, "left"), jitter),
-        _wp(230, meet, l_pick, CLOSED),
-        _wp(300, meet, l_pick, CLOSED),
-        _wp(315, meet, l_pick, OPEN),
-        _wp(350, meet + [-0.12, 0, 0.02], l_pick, OPEN),
-        _wp(400, meet + [-0.12, 0, 0.02], l_pick, OPEN),
+    picker_wps = [
+        _wp(0, p0, pq0, OPEN),
+        *_pick(cube, grasp, facing(pick, cube, picker), jitter),
+        _wp(230, meet, pick, CLOSED),
+        _wp(300, meet, pick, CLOSED),
+        _wp(315, meet, pick, OPEN),
+        _wp(350, meet + [0.12 * s, 0, 0.02], pick, OPEN),
+        _wp(400, meet + [0.12 * s, 0, 0.02], pick, OPEN),
     ]
-    hand = meet + np.array([-P["hand_dx"], 0.0, P["hand_dz"]])
-    right = [
-        _wp(0, r0, rq0, OPEN),
-        _wp(140, meet + [0.12, 0, 0.0] + jitter(), r_meet, OPEN),
-        _wp(240, meet + [0.10, 0, 0.0], r_meet, OPEN),
-        _wp(270, hand, r_meet, OPEN),
-        _wp(280, hand, r_meet, OPEN),
-        _wp(300, hand, r_meet, CLOSED),
-        _wp(330, hand, r_meet, CLOSED),
-        _wp(370, hand + [0.08, 0, 0.0], r_meet, CLOSED),
-        _wp(400, hand + [0.08, 0, 0.0], r_meet, CLOSED),
+    hand = meet + np.array([s * P["hand_dx"], 0.0, P["hand_dz"]])
+    receiver_wps = [
+        _wp(0, q0, qq0, OPEN),
+        _wp(140, meet + [-0.12 * s, 0, 0.0] + jitter(), receive, OPEN),
+        _wp(240, meet + [-0.10 * s, 0, 0.0], receive, OPEN),
+        _wp(270, hand, receive, OPEN),
+        _wp(280, hand, receive, OPEN),
+        _wp(300, hand, receive, CLOSED),
+        _wp(330, hand, receive, CLOSED),
+        _wp(370, hand + [-0.08 * s, 0, 0.0], receive, CLOSED),
+        _wp(400, hand + [-0.08 * s, 0, 0.0], receive, CLOSED),
     ]
-    return ExpertPlan(left=left, right=right)
+    if picker == "right":
+        return ExpertPlan(left=receiver_wps, right=picker_wps)
+    return ExpertPlan(left=picker_wps, right=receiver_wps)
 
 
 def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
