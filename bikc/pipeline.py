@@ -91,9 +91,22 @@ def check_dataset_matches(cfg: DictConfig, folder: Path, manifest: dict) -> None
         raise BikcError(f"data.path {folder} has no camera '{missing[0]}' (it has {manifest.get('cameras')}); "
                         f"set task.cameras to cameras it has")
     size = manifest.get("resolution") or recorded.get("resolution")
+    if cams and size and list(size) != list(cfg.task.resolution) and not _simulated(cfg.task.name):
+        h, w = cfg.task.resolution
+        raise BikcError(f"data.path {folder} holds {size[0]}x{size[1]} frames, but task.resolution is {[h, w]}: import "
+                        f"the episodes again with tools/import_aloha.py --resize {h}x{w} (or set task.resolution={list(size)})")
     if cams and size and list(size) != list(cfg.task.resolution):
         raise BikcError(f"data.path {folder} holds {size[0]}x{size[1]} frames, but task.resolution is "
                         f"{list(cfg.task.resolution)} (what the sim renders at evaluation): set task.resolution=[{size[0]},{size[1]}]")
+
+
+def _simulated(task: str) -> bool:
+    from bikc.registry import TASKS
+
+    try:
+        return bool(getattr(TASKS.get(task).cls, "simulated", True))
+    except Exception:  # noqa: BLE001 - an unknown task is reported elsewhere, with its own message
+        return True
 
 
 def stage_record(ctx: RunContext) -> None:
@@ -113,6 +126,9 @@ def stage_record(ctx: RunContext) -> None:
     else:
         from bikc.progress import progress_bar
 
+        if not _simulated(cfg.task.name):
+            raise BikcError(f"task '{cfg.task.name}' has no simulator to record demonstrations in: set data.path to its "
+                            f"episodes (imported with tools/import_aloha.py --task {cfg.task.name})")
         task = to_container(cfg.task)
         spec = RecordSpec(
             task=task,
@@ -438,7 +454,8 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
-_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"))
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("task", "variant", []),
+               ("task", "object_scale", 0.8), ("task", "distractors", 3), ("task", "mode_ratio", 0.5))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:

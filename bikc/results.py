@@ -182,7 +182,8 @@ def seed_mean(rows: Sequence[dict[str, Any]], method: str) -> dict[str, Any]:
     agg["successes"] = successes
     agg["overall_ci95"] = list(wilson_interval(successes, agg["rollouts"]))
     walls = [r.get("wall_minutes") for r in rows if r.get("wall_minutes") is not None]
-    return {"method": method, "results": {**rows[0]["results"], "aggregate": agg, "seeds": [r.get("seed") for r in rows]},
+    results = {k: v for k, v in rows[0]["results"].items() if k not in ("modes", "keyposes")}  # per-run figures stay per run
+    return {"method": method, "results": {**results, "aggregate": agg, "seeds": [r.get("seed") for r in rows]},
             "wall_minutes": float(np.mean(walls)) if walls else None}
 
 

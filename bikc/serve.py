@@ -12,11 +12,12 @@ NumPy on either side; arrays are loaded with ``allow_pickle=False``, so a reques
 ``POST /act`` (header ``X-Bikc-Client: <name>``, body: an ``.npz``)
     One control step. Arrays: ``qpos`` (14,) float (6 joints and the normalized gripper per arm, ALOHA's
     order: left then right), ``images/<camera>`` (H, W, 3) uint8 RGB for every camera ``/info`` lists, at
-    ``/info``'s resolution or larger with the same aspect ratio (a 480x640 camera frame for a 120x160
-    policy: the server scales it with :func:`bikc.data.shards.resize_image`, as the import did),
+    ``/info``'s resolution or any other size of the same aspect ratio (a 480x640 camera frame for a
+    120x160 policy: the server scales it with :func:`bikc.data.shards.resize_image`, as the import did),
     ``object_state`` when ``/info`` says the policy reads it. Answer: an ``.npz`` with ``action`` (14,)
     float32, and the headers ``X-Bikc-Inference-Ms`` (the policy's time on this step) and
-    ``X-Bikc-Network-Calls`` (how many network passes it made: 0 while it plays a queued chunk). The first ``/act`` after ``/reset`` is step 0.
+    ``X-Bikc-Network-Calls`` (how many network passes it made: 0 while it plays a queued chunk; -1 for a
+    policy that does not count them). The first ``/act`` after ``/reset`` is step 0.
 
 Errors are JSON ``{"error": "..."}`` with status 400 (a bad request: the message names the array and
 what was expected) or 409 (``/act`` before ``/reset``).
@@ -128,11 +129,12 @@ class PolicyService:
         batch = one_env_batch(qpos, entry["t"], obj, images)
         policy = entry["policy"]
         with self.lock:
-            calls = len(policy.inference_log()[0])
+            logged = hasattr(policy, "inference_log")  # bikc's policies count their network calls
+            calls = len(policy.inference_log()[0]) if logged else 0
             tic = time.perf_counter()
             action = np.asarray(policy.act(batch), dtype=np.float32)[0]
             ms = (time.perf_counter() - tic) * 1000.0
-            entry["network_calls"] = len(policy.inference_log()[0]) - calls
+            entry["network_calls"] = len(policy.inference_log()[0]) - calls if logged else -1
         entry["t"] += 1
         return action, ms
 

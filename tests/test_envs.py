@@ -210,7 +210,8 @@ def test_variants_change_the_objects_and_add_distractors(task):
     for _ in range(30):
         obs = dis.step(obs["qpos"])
     assert all(np.linalg.norm(dis.physics.named.data.xpos[f"distractor_{i}"] - start[i]) < 2e-3 for i in range(3))  # at rest
-    assert dis.contacts.pairs == plain.contacts.pairs and obs["contacts"].shape == base["contacts"].shape  # no task entity
+    names = dis.contacts.geom_names
+    assert all(dis.contacts.geom_to_entity[names.index(f"distractor_{i}")] is None for i in range(3))  # no task entity
     other = make(task, variant=["distractors"], distractors=3)
     other.reset(1_000_000_001)
     assert not np.allclose(other.physics.named.data.xpos["distractor_0"], start[0])  # placed by the seed
@@ -239,6 +240,15 @@ def test_multi_modal_task_records_both_modes_and_detects_the_one_a_rollout_took(
         assert env.behaviour_mode() == modes[seed]
         env.reset(seed)
         assert env.behaviour_mode() is None  # a new episode forgets the last one's mode
+    # the expert's end-effector rollout reads the same predicates: the last replay's mode must not leak in
+    from bikc.envs.experts import EndEffectorSim, check_seed
+
+    ee = EndEffectorSim(type(env))
+    replay(env, modes.index("right_first"))
+    flags = plan_episode(env, modes.index("left_first"), ee=ee).ee_stage_flags
+    assert first_sustained(flags[:, 2], 3) > 280  # "transfer" after the handover (t ~ 300), not when the left arm lifts
+    replay(env, modes.index("right_first"))
+    assert check_seed(env, modes.index("left_first"), ee) == (True, True)
 
 
 def test_mode_summary_and_table():

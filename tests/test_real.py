@@ -124,5 +124,11 @@ def test_rig_episodes_import_train_with_configs_real_and_serve_full_size_frames(
         server.server_close()
 
     # without data.path the rig has nothing to record: one clear line, no traceback
-    out = subprocess.run([*fit, "run.name=nodata"], cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert out.returncode != 0 and "no simulator" in out.stderr and "Traceback" not in out.stderr, out.stderr[-2000:]
+    out = subprocess.run([*fit, "run.name=nodata", f"data.root={tmp_path / 'nodata'}"], cwd=REPO, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode != 0 and "no simulator" in out.stderr and "data.path" in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr and not (tmp_path / "nodata").exists()  # refused before anything is written
+    # a full-size import: told to import again downscaled
+    out = subprocess.run([*fit, "run.name=big", f"data.path={tmp_path / 'data'}"], cwd=REPO, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode != 0 and "--resize 120x160" in out.stderr, out.stderr[-2000:]

@@ -22,6 +22,8 @@ def parse_resolution(text: str) -> list[int]:
         h, w = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"resolution must look like HEIGHTxWIDTH (e.g. 240x320), got '{text}'") from None
+    if min(h, w) < 8:
+        raise argparse.ArgumentTypeError(f"resolution {text}: height and width must be >= 8")
     return [h, w]
 
 
@@ -40,6 +42,7 @@ def main() -> int:
     p.add_argument("--noise", type=float, default=0.0, help="std (m) of expert waypoint jitter for diversity (default 0)")
     p.add_argument("--dart", type=float, default=0.0,
                    help="std (rad) of a smooth offset on the arm targets the expert executes; the recorded actions stay the expert's (default 0)")
+    p.add_argument("--dart-steps", type=int, default=10, help="correlation time of the --dart offset, in control steps (default 10)")
     p.add_argument("--episodes-per-shard", type=int, default=10)
     p.add_argument("--jpeg-quality", type=int, default=90)
     p.add_argument("--workers", type=int, default=1, help="worker processes (spawned; each builds its own env)")
@@ -58,12 +61,12 @@ def main() -> int:
 
     if args.episodes < 1 or args.episodes_per_shard < 1 or args.workers < 1:
         raise ConfigError("--episodes, --episodes-per-shard and --workers must be >= 1")
-    if not args.dart >= 0:
-        raise ConfigError(f"--dart must be >= 0 (rad), got {args.dart}")
+    if not args.dart >= 0 or args.dart_steps < 1:
+        raise ConfigError(f"--dart must be >= 0 (rad) and --dart-steps >= 1, got {args.dart} / {args.dart_steps}")
     task = {"name": args.task, "cameras": args.cameras, "resolution": args.resolution, "render_quality": args.render_quality}
     TASKS.validate(task, where="--task")  # fail on a bad name or camera before spawning anything
     spec = RecordSpec(task=task, episodes=args.episodes, episodes_per_shard=args.episodes_per_shard,
-                      noise=args.noise, dart=args.dart, jpeg_quality=args.jpeg_quality, workers=args.workers,
+                      noise=args.noise, dart=args.dart, dart_steps=args.dart_steps, jpeg_quality=args.jpeg_quality, workers=args.workers,
                       setup=load_builtins)
     start = time.time()
     with progress_bar(total=args.episodes, desc=f"recording {args.task}", unit="ep") as bar:

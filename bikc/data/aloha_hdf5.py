@@ -113,8 +113,12 @@ def read_aloha_episode(path: str | Path, cameras: Sequence[str] | None = None, j
                 raise DataError(f"{path}: '{key}' has {ds.shape[0]} frames but observations/qpos has {T} steps")
             data = np.asarray(ds[()])
             if data.ndim == 4 and data.shape[-1] == 3:
-                frames[cam] = [encode_jpeg(img, jpeg_quality) for img in data.astype(np.uint8)]
-                shape = data.shape[1:3]
+                try:  # raw frames: scaled before their only JPEG encoding
+                    raw = [img if resize is None else resize_image(img, resize, f"'{key}'") for img in data.astype(np.uint8)]
+                except DataError as err:
+                    raise DataError(f"{path}: {err}") from None
+                frames[cam] = [encode_jpeg(img, jpeg_quality) for img in raw]
+                shape = raw[0].shape[:2] if raw else data.shape[1:3]
             elif data.ndim == 2 and data.dtype == np.uint8:
                 try:
                     frames[cam] = [_strip_padding(data[t]) for t in range(T)]

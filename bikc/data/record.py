@@ -149,6 +149,8 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
     # Success judged on the states after each action (o_1 .. o_T), the final state included.
     after = np.concatenate([stacked["stages"][1:], obs["stages"][None]], axis=0)
     result = episode_stages(after, env.cfg.stage_min_steps)
+    mode = env.demo_mode(seed)
+    ok = bool(result.success) and (mode is None or env.behaviour_mode() == mode)  # a multi-modal demo shows its mode
     meta = {
         "task": env.name,
         "seed": int(seed),
@@ -168,11 +170,11 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
         "expert_version": EXPERT_VERSION,
         "noise": float(noise),
         **({"dart": float(dart), "dart_steps": int(dart_steps)} if dart > 0 else {}),
-        **({"mode": env.demo_mode(seed)} if env.demo_mode(seed) is not None else {}),  # a multi-modal task's
+        **({"mode": mode} if mode is not None else {}),  # a multi-modal task's
         "mujoco": _mujoco_version(),
     }
     key = f"{env.name}_{seed:09d}"
-    return Episode(key=key, arrays=stacked, frames=frames, meta=meta), bool(result.success)
+    return Episode(key=key, arrays=stacked, frames=frames, meta=meta), ok
 
 
 def _mujoco_version() -> str:
@@ -234,6 +236,23 @@ def check_out_dir(out: Path, overwrite: bool) -> dict[str, Any] | None:
     )
 
 
+# Task settings added after recordings existed, left out of a recording's spec at these values (the
+# evaluation-only variants are refused while recording; mode_ratio only matters to multi-modal tasks), so
+# older datasets still match the spec of the same recording made now.
+_LATER_TASK_KEYS = {"variant": [], "object_scale": 0.8, "distractors": 3, "mode_ratio": 0.5}
+
+
+def recorded_task(task: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in task.items() if not (k in _LATER_TASK_KEYS and v == _LATER_TASK_KEYS[k])}
+
+
+def _same_spec(stored: dict[str, Any] | None, spec: dict[str, Any]) -> bool:
+    if not isinstance(stored, dict):
+        return False
+    stored = {**stored, "task": recorded_task(stored.get("task") or {})}
+    return stored == spec
+
+
 def record_dataset(
     spec: RecordSpec,
     out: str | Path,
@@ -256,7 +275,7 @@ def record_dataset(
     if getattr(task_cfg, "variant", None):
         raise DataError(f"task.variant {list(task_cfg.variant)} is for evaluation only (tools/eval.py --run RUN "
                         f"task.variant=[...]); demonstrations are recorded without it")
-    spec.task = {"name": entry.name, **dataclasses.asdict(task_cfg)}  # every setting, defaults included
+    spec.task = recorded_task({"name": entry.name, **dataclasses.asdict(task_cfg)})  # every setting that applies
     spec_dict = {
         "task": spec.task,
         "episodes": spec.episodes,
@@ -269,7 +288,7 @@ def record_dataset(
     }
     if (out / MANIFEST).is_file() and not overwrite:
         manifest = read_manifest(out)
-        if manifest.get("spec") == spec_dict:
+        if _same_spec(manifest.get("spec"), spec_dict):
             log.info("%s is already complete (%d episodes); nothing to record", out, manifest["episodes"])
             advance(manifest["episodes"])
             return manifest
@@ -280,7 +299,7 @@ def record_dataset(
             f"choose another folder or pass --overwrite to replace it"
         )
     previous = check_out_dir(out, overwrite)
-    if previous is not None and previous.get("spec") != spec_dict:
+    if previous is not None and not _same_spec(previous.get("spec"), spec_dict):
         raise DataError(
             f"--out {out} holds an unfinished recording with other settings ({previous.get('spec')}); "
             f"rerun with those settings to resume, or pass --overwrite"

@@ -79,19 +79,22 @@ class TaskConfig:
     mode_ratio: float = 0.5
 
     def __post_init__(self) -> None:
-        from bikc.envs.variants import VARIANTS
+        bad = [c for c in self.cameras if c not in CAMERAS]
+        if bad:
+            raise ValueError(f"unknown camera(s) {bad}; the model has {list(CAMERAS)}")
+        self.check_common()
+
+    def check_common(self) -> None:
+        from bikc.envs.variants import MAX_DISTRACTORS, VARIANTS
 
         bad_variant = [v for v in self.variant if v not in VARIANTS]
         if bad_variant:
             raise ValueError(f"unknown task.variant {bad_variant}; choose from {list(VARIANTS)}")
         if not 0.0 <= self.mode_ratio <= 1.0:
             raise ValueError(f"task.mode_ratio must lie in [0, 1], got {self.mode_ratio}")
-        if not 0.3 <= self.object_scale <= 2.0 or not 0 <= self.distractors <= 8:
-            raise ValueError(f"task.object_scale must lie in [0.3, 2] and task.distractors in [0, 8], got "
+        if not 0.3 <= self.object_scale <= 2.0 or not 0 <= self.distractors <= MAX_DISTRACTORS:
+            raise ValueError(f"task.object_scale must lie in [0.3, 2] and task.distractors in [0, {MAX_DISTRACTORS}], got "
                              f"{self.object_scale} / {self.distractors}")
-        bad = [c for c in self.cameras if c not in CAMERAS]
-        if bad:
-            raise ValueError(f"unknown camera(s) {bad}; the model has {list(CAMERAS)}")
         if len(self.resolution) != 2 or min(self.resolution) < 8:
             raise ValueError(f"resolution must be [height, width] with both >= 8, got {list(self.resolution)}")
         if self.episode_len < 1 or self.stage_min_steps < 1:
@@ -168,6 +171,10 @@ class AlohaTask:
         if self.cfg.variant:
             from bikc.envs.variants import build_physics
 
+            missing = [v for v, need in (("size", self.object_bodies), ("colour", self.variant_colours)) if v in self.cfg.variant and not need]
+            if missing:
+                raise ConfigError(f"task '{self.name}' does not support task.variant {missing} (it declares no "
+                                  f"{'object_bodies' if 'size' in missing else 'variant_colours'})")
             self.physics = build_physics(str(assets_dir() / self.xml), list(self.cfg.variant), self.variant_colours,
                                          self.object_bodies, self.cfg.object_scale, self.cfg.distractors)
         else:
@@ -201,6 +208,10 @@ class AlohaTask:
         raise BikcError(f"task '{cls.name}' has no scripted expert to record demonstrations with: give data.path "
                         f"(e.g. episodes imported with tools/import_aloha.py), or implement {cls.__name__}.expert_plan")
 
+    def new_episode(self) -> None:
+        """Forget what a stateful task tracks over an episode (called by ``reset`` and before an expert's
+        end-effector rollout, which reads the same stage predicates)."""
+
     def demo_mode(self, seed: int) -> str | None:
         """The behaviour mode the scripted expert shows for ``seed`` (multi-modal tasks; None: one mode)."""
         return None
@@ -226,6 +237,7 @@ class AlohaTask:
     def reset(self, seed: int) -> dict[str, Any]:
         self.seed = int(seed)
         self.t = 0
+        self.new_episode()
         pose = self.object_pose_for_seed(seed)
         if "distractors" in self.cfg.variant and self.cfg.distractors:  # their free joints follow the objects'
             pose = np.concatenate([pose, self._distractor_poses(seed).reshape(-1)])
@@ -240,6 +252,9 @@ class AlohaTask:
         from bikc.envs.variants import distractor_poses
 
         model = self.physics.model
+        first = model.jnt_qposadr[model.name2id("distractor_0_joint", "joint")]
+        if first != 16 + self.object_dim:  # reset writes their poses right after the task's objects
+            raise RuntimeError(f"{self.name}: distractor joints start at qpos {first}, expected {16 + self.object_dim}")
         heights = []
         for i in range(self.cfg.distractors):
             g = model.name2id(f"distractor_{i}", "geom")

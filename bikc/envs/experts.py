@@ -264,6 +264,7 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
     (arm joints) with the commanded, normalized gripper values.
     """
     ee = ee or EndEffectorSim(type(task), render_quality=task.cfg.render_quality)
+    task.new_episode()  # the rollout below reads the task's stage predicates
     obj = task.object_pose_for_seed(seed)
     start = ee.reset(obj)
     rng = np.random.default_rng([seed, 1]) if noise > 0 else None

@@ -31,8 +31,9 @@ class RealTaskConfig(TaskConfig):
         bad = [c for c in self.cameras if c not in REAL_CAMERAS]
         if bad:
             raise ValueError(f"unknown camera(s) {bad} for the real rig; it has {list(REAL_CAMERAS)}")
-        if len(self.resolution) != 2 or min(self.resolution) < 8:
-            raise ValueError(f"resolution must be [height, width] with both >= 8, got {list(self.resolution)}")
+        if self.variant or self.mode_ratio != 0.5:
+            raise ValueError("task.variant and task.mode_ratio are settings of the simulated tasks, not of aloha_real")
+        self.check_common()
 
 
 @TASKS.register("aloha_real", config=RealTaskConfig)
@@ -43,6 +44,7 @@ class AlohaReal:
     entities = ("left_gripper", "right_gripper", "table")
     stages: tuple[str, ...] = ()  # success on the rig is judged by whoever runs it
     object_dim = 0  # the rig has no object poses: state configs do not apply
+    simulated = False  # nothing to record or evaluate in: the pipeline asks for data.path
 
     def __init__(self, cfg: RealTaskConfig | None = None, **_: object) -> None:
         raise BikcError("task 'aloha_real' is the real robot and has no simulator: train on its episodes "

@@ -71,7 +71,11 @@ class TransferCubeModes(TransferCube):
 
     def __init__(self, cfg: TaskConfig | None = None, **kw) -> None:
         super().__init__(cfg, **kw)
+        self.new_episode()
+
+    def new_episode(self) -> None:
         self.first_holder: str | None = None
+        self._lifting: tuple[str | None, int] = (None, 0)  # who holds the cube off the table alone, for how long
 
     @staticmethod
     def sample_objects(rng):
@@ -85,22 +89,26 @@ class TransferCubeModes(TransferCube):
         return (transfer_cube_plan if mode == "right_first" else transfer_cube_left_plan)(obj, start, rng, noise)
 
     def behaviour_mode(self) -> str | None:
-        """The mode this episode took: the first gripper to touch the cube (None: neither did)."""
+        """The mode this episode took: the first gripper to hold the cube off the table alone for
+        ``stage_min_steps`` steps (a brush of the other gripper does not count; None: neither did)."""
         return None if self.first_holder is None else f"{self.first_holder}_first"
-
-    def reset(self, seed: int):
-        self.first_holder = None
-        return super().reset(seed)
 
     def stage_flags(self, pairs):
         touch = self.touching(pairs)
         right = ("cube", "right_gripper") in touch
         left = ("cube", "left_gripper") in touch
         on_table = ("cube", "table") in touch
-        if self.first_holder is None and (left or right):
-            self.first_holder = "right" if right else "left"
-        first, other = (right, left) if self.first_holder != "left" else (left, right)
-        return np.array([left or right, (left or right) and not on_table, other and not first and not on_table], dtype=np.uint8)
+        alone = "right" if right and not left else "left" if left and not right else None
+        if self.first_holder is None:
+            who, n = self._lifting
+            n = n + 1 if alone is not None and alone == who and not on_table else (1 if alone and not on_table else 0)
+            self._lifting = (alone if n else None, n)
+            if n >= self.cfg.stage_min_steps:
+                self.first_holder = alone
+        transfer = False  # the cube held off the table alone by the gripper that did not lift it first
+        if self.first_holder is not None:
+            transfer = (left if self.first_holder == "right" else right) and alone is not None and alone != self.first_holder
+        return np.array([left or right, (left or right) and not on_table, transfer and not on_table], dtype=np.uint8)
 
 
 @TASKS.register("insertion", config=TaskConfig)

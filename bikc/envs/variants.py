@@ -24,7 +24,10 @@ import numpy as np
 VARIANTS = ("colour", "size", "distractors")
 DISTRACTOR_PALETTE = np.array([[0.95, 0.85, 0.1], [0.6, 0.2, 0.8], [1.0, 0.55, 0.1], [0.9, 0.9, 0.9], [0.1, 0.75, 0.75]])
 DISTRACTOR_REGION = ((-0.3, 0.3), (0.68, 0.78))  # x, y (m): the far strip of the table
-DISTRACTOR_SPACING = 0.08  # m between distractor centres
+# m between distractor centres: more than twice the largest one's radius about its axis (0.042 m), so
+# none starts inside another
+DISTRACTOR_SPACING = 0.09
+MAX_DISTRACTORS = 6  # what the strip holds at that spacing with room to spare
 
 
 def build_physics(xml_path: str, variant: list[str], colours: dict[str, list[float]], bodies: tuple[str, ...],
@@ -37,10 +40,10 @@ def build_physics(xml_path: str, variant: list[str], colours: dict[str, list[flo
     spec = mujoco.MjSpec.from_file(xml_path)
     if "colour" in variant:
         for geom, rgba in colours.items():
-            spec.geom(geom).rgba = rgba
+            _named(spec.geom(geom), "geom", geom, xml_path).rgba = rgba
     if "size" in variant:
         for name in bodies:
-            for geom in spec.body(name).geoms:
+            for geom in _named(spec.body(name), "body", name, xml_path).geoms:
                 geom.size = np.asarray(geom.size) * scale
                 geom.pos = np.asarray(geom.pos) * scale
     if "distractors" in variant:
@@ -63,16 +66,26 @@ def build_physics(xml_path: str, variant: list[str], colours: dict[str, list[flo
         return dm.Physics.from_binary_path(path)
 
 
+def _named(element: Any, kind: str, name: str, xml_path: str) -> Any:
+    if element is None:
+        from bikc.errors import ConfigError
+
+        raise ConfigError(f"{xml_path} has no {kind} '{name}' (named in the task's variant settings)")
+    return element
+
+
 def distractor_poses(seed: int, n: int, heights: np.ndarray) -> np.ndarray:
     """(n, 7) free-joint poses on the far strip of the table, ``DISTRACTOR_SPACING`` apart, random yaw."""
     rng = np.random.default_rng([seed, 3])
     (x0, x1), (y0, y1) = DISTRACTOR_REGION
     out: list[np.ndarray] = []
     for i in range(n):
-        for _ in range(200):
+        for _ in range(1000):
             xy = rng.uniform([x0, y0], [x1, y1])
             if all(np.linalg.norm(xy - p[:2]) >= DISTRACTOR_SPACING for p in out):
                 break
+        else:
+            raise RuntimeError(f"seed {seed}: no free place for distractor {i} on the strip {DISTRACTOR_REGION}")
         yaw = rng.uniform(0, np.pi)
         out.append(np.array([xy[0], xy[1], heights[i], np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]))
     return np.stack(out) if out else np.zeros((0, 7))
