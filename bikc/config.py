@@ -138,6 +138,9 @@ class TrajectorySection:
             raise ValueError(f"obs_horizon must be >= 1, got {self.obs_horizon}")
 
 
+PRECISIONS = ("32", "bf16-mixed", "16-mixed")
+
+
 @dataclass
 class TrainSection:
     """Paper Sec. IV-E and appendix C: AdamW, lr 1e-4 cosine to 0 (with warm-up), weight decay 1e-6,
@@ -162,8 +165,14 @@ class TrainSection:
     # Std of a Gaussian offset added to the normalized state while training (0: none). The demonstrated
     # absolute joint targets then also teach the way back from slightly displaced states.
     state_noise: float = 0.0
+    # Lightning's precision: "32", "bf16-mixed" (CPU or a recent GPU), "16-mixed" (CUDA only)
+    precision: str = "32"
+    channels_last: bool = False  # the image encoder's convolutions in channels-last memory layout (GPU tensor cores)
+    compile: bool = False  # torch.compile the encoder and the head's network (in place: checkpoints unchanged)
 
     def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"train.precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
         if self.batch_size < 1 or self.max_steps < 1 or not self.lr > 0:
             raise ValueError("train.batch_size and train.max_steps must be >= 1 and train.lr > 0")
         checks = [

@@ -233,13 +233,17 @@ def _fit(ctx: RunContext, level: str) -> None:
                 "image_shape": tuple(dm.meta["image_shape"])}
     max_steps = sec.max_steps or train.max_steps
     # what the module's optimizer and schedule read (the checkpoint keeps them as its hyper-parameters)
-    settings = {k: getattr(train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "state_noise")}
+    settings = {k: getattr(train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "state_noise",
+                                               "channels_last", "compile")}
     settings["max_steps"] = max_steps
     model = cls(dataclasses.asdict(sec), obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
     out = ctx.run_dir / level
     last = out / "checkpoints" / "last.ckpt"
+    if train.precision == "16-mixed" and (train.accelerator == "cpu" or not torch.cuda.is_available()):
+        raise ConfigError("train.precision=16-mixed needs a CUDA GPU (float16 autocast); on a CPU use bf16-mixed or 32")
     trainer = make_trainer(out, max_steps=max_steps, monitor=cls.monitor, devices=train.devices, accelerator=train.accelerator,
-                           grad_clip=train.grad_clip, val_every_steps=train.val_every_steps, ema=train.ema)
+                           grad_clip=train.grad_clip, val_every_steps=train.val_every_steps, ema=train.ema,
+                           precision=train.precision)
     resume = None
     if last.is_file():
         if readable(last):
@@ -435,7 +439,8 @@ class Stage:
     outputs: tuple[str, ...] = ()
 
 
-_HOW_TRAINING_RUNS = ("train.num_workers", "train.devices", "train.accelerator", "train.val_every_steps", "train.threads")
+_HOW_TRAINING_RUNS = ("train.num_workers", "train.devices", "train.accelerator", "train.val_every_steps", "train.threads",
+                      "train.channels_last", "train.compile")
 _UPSTREAM = ("seed", "task", "data", "keyposes")
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("record", stage_record),
@@ -455,7 +460,8 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 # -- skipping and invalidation -------------------------------------------------------------------
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("task", "variant", []),
-               ("task", "object_scale", 0.8), ("task", "distractors", 3), ("task", "mode_ratio", 0.5))
+               ("task", "object_scale", 0.8), ("task", "distractors", 3), ("task", "mode_ratio", 0.5),
+               ("train", "precision", "32"))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:

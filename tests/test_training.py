@@ -145,3 +145,29 @@ def test_loader_workers_see_disjoint_episodes(shard):
     seen = [(int(e), int(t)) for batch in dm.train_dataloader() for e, t in zip(batch["episode"], batch["t"], strict=True)]
     assert len(seen) == len(set(seen))  # no sample twice in an epoch
     assert {e for e, _ in seen} == {0, 1}  # both training episodes, one per worker
+
+
+@pytest.mark.parametrize("switches", [{"precision": "bf16-mixed"}, {"channels_last": True},
+                                      pytest.param({"compile": True}, marks=pytest.mark.slow)],  # inductor compiles for a while
+                         ids=["bf16-mixed", "channels_last", "compile"])
+def test_precision_and_layout_switches_train_on_cpu(shard, switches, tmp_path):
+    """train.precision / channels_last / compile: two real steps of the image trajectory generator on the CPU."""
+    from bikc.config import TrainSection
+
+    dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, cameras=["top"], val_episodes=1, batch_size=4))
+    dm.setup()
+    spec, enc, net, train = _modules(dm, True)
+    model = TrajectoryGenerator({"keypose": "next", "horizon": 16, "encoder": enc, "network": net, "head": {"name": "consistency"}},
+                                spec, dm.stats, {**train, **switches})
+    names = sorted(k for k, _ in model.named_parameters())
+    trainer = make_trainer(tmp_path, max_steps=20, monitor="val/action_mse", fast_dev_run=2, accelerator="cpu", progress=False,
+                           precision=switches.get("precision", "32"))
+    trainer.fit(model, datamodule=dm)
+    assert trainer.global_step == 2 and torch.isfinite(trainer.callback_metrics["train/loss"])
+    assert sorted(k for k, _ in model.named_parameters()) == names  # checkpoints keep their keys (compiled in place)
+    conv = next(m for m in model.encoder.modules() if isinstance(m, torch.nn.Conv2d)).weight
+    assert conv.is_contiguous(memory_format=torch.channels_last) == bool(switches.get("channels_last"))
+    if "precision" in switches:
+        assert trainer.precision == "bf16-mixed"
+    with pytest.raises(ValueError, match="train.precision must be one of"):
+        TrainSection(precision="fp8")

@@ -129,11 +129,22 @@ class EpisodeSamples:
                 j_of_t, bound = substage_index(steps, T)
         else:
             j_of_t, bound = np.zeros(T, dtype=np.int64), np.full(T, T)
+        # each frame decoded once per pass over the episode, though obs_horizon samples show it
+        decoded: dict[str, list[np.ndarray | None]] = {c: [None] * T for c in frames}
+
+        def frame(c: str, i: int) -> np.ndarray:
+            if decoded[c][i] is None:
+                decoded[c][i] = decode_jpeg(frames[c][i]).transpose(2, 0, 1)
+            return decoded[c][i]
+
         for t in range(T):
             hist = history_indices(t, s.obs_horizon)
             sample: dict[str, Any] = {"state": state[hist], "t": t, "episode": self.index.get(ep.key, -1)}
             if frames:
-                sample["images"] = {c: np.stack([decode_jpeg(frames[c][i]).transpose(2, 0, 1) for i in hist]) for c in frames}
+                sample["images"] = {c: np.stack([frame(c, i) for i in hist]) for c in frames}
+                for c in frames:  # frames before this history are not needed again
+                    if hist[0] > 0:
+                        decoded[c][hist[0] - 1] = None
             if self.labels is not None:
                 j = j_of_t[t]
                 sample["keypose_cur"] = kp[j]
@@ -355,7 +366,7 @@ class BikcDataModule(L.LightningDataModule):
             return DataLoader(ds, batch_size=None, num_workers=self.spec.num_workers, persistent_workers=self.spec.num_workers > 0)
         ds = EpisodeStream(self.spec, keys, self.labels, train, samples)
         return DataLoader(ds, batch_size=self.spec.batch_size, num_workers=self.spec.num_workers,
-                          persistent_workers=False, drop_last=train)
+                          persistent_workers=False, drop_last=train, pin_memory=torch.cuda.is_available())
 
     def train_dataloader(self) -> DataLoader:
         world = torch.distributed.get_world_size() if torch.distributed.is_available() and torch.distributed.is_initialized() else 1

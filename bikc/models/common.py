@@ -89,6 +89,17 @@ def encode_observation(encoder, normalizer, batch: dict[str, Any]) -> torch.Tens
     return encoder(obs)
 
 
+def apply_layout(module: torch.nn.Module, settings: TrainSection) -> None:
+    """``train.channels_last`` and ``train.compile`` on a LightningModule's encoder and head network, in place
+    (``nn.Module.compile`` keeps the parameter names, so checkpoints load either way)."""
+    if settings.channels_last:
+        module.encoder.to(memory_format=torch.channels_last)
+        module.encoder.channels_last = True
+    if settings.compile:
+        module.encoder.compile()
+        module.head.net.compile()
+
+
 def adamw_with_cosine(params, settings: TrainSection) -> dict[str, Any]:
     """``configure_optimizers`` of both LightningModules: AdamW, warm-up then cosine to 0, stepped per step."""
     opt = torch.optim.AdamW(params, lr=settings.lr, weight_decay=settings.weight_decay)

@@ -19,6 +19,7 @@ from bikc.config import KeyposePredictorSection
 from bikc.models.common import (
     JOINTS,
     adamw_with_cosine,
+    apply_layout,
     build_encoder,
     build_head,
     component_modules,
@@ -73,6 +74,9 @@ class KeyposePredictor(L.LightningModule):
         cond = self.condition(batch)
         k = self.head.sample(cond, generator=generator)[:, 0]
         return self.normalizer.unnormalize("keypose", k), torch.sigmoid(self.mode_head(cond)[:, 0])
+
+    def configure_model(self) -> None:  # Lightning calls it once, on the training device
+        apply_layout(self, self.settings)
 
     def training_step(self, batch, batch_idx):
         batch = noisy_state(batch, self.settings.state_noise)

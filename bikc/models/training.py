@@ -173,6 +173,7 @@ def make_trainer(
     callbacks: Sequence[L.Callback] = (),
     log_every_steps: int = 10,
     max_epochs: int = -1,
+    precision: str = "32",
 ) -> L.Trainer:
     run_dir = Path(run_dir)
     tidy_lightning_logging()
@@ -204,4 +205,5 @@ def make_trainer(
         enable_progress_bar=bar,
         log_every_n_steps=log_every_steps,
         use_distributed_sampler=False,  # the DataModule splits episodes over ranks and workers itself
+        precision=precision,
     )

@@ -17,6 +17,7 @@ from bikc.config import TrajectorySection
 from bikc.models.common import (
     JOINTS,
     adamw_with_cosine,
+    apply_layout,
     build_encoder,
     build_head,
     component_modules,
@@ -69,6 +70,9 @@ class TrajectoryGenerator(L.LightningModule):
         """Unnormalized action chunks (B, H_a, 14) for raw observations (and target keyposes)."""
         x = self.head.sample(self.condition(batch), generator=generator)
         return self.normalizer.unnormalize("action", x)
+
+    def configure_model(self) -> None:  # Lightning calls it once, on the training device
+        apply_layout(self, self.settings)
 
     # -- training ---------------------------------------------------------------------------------
     def training_step(self, batch, batch_idx):

@@ -25,6 +25,7 @@ class Encoder(nn.Module):
     ``obs["images"][camera]`` (B, H_o, 3, H, W) uint8 or float in [0, 1]; returns (B, out_dim)."""
 
     out_dim: int
+    channels_last: bool = False  # convolutional encoders lay their inputs out so (train.channels_last)
 
     @classmethod
     def cameras(cls, cfg: Any, task_cameras: Sequence[str]) -> list[str]:

@@ -112,6 +112,8 @@ class ResNetEncoder(Encoder):
             x = img.flatten(0, 1)
             x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
             x = self._crop(x) * 2.0 - 1.0
+            if self.channels_last:  # set by train.channels_last: the trunk's weights are laid out so too
+                x = x.contiguous(memory_format=torch.channels_last)
             feats.append(self.proj[cam](self.trunks[cam](x)).view(b, ho, -1))
         if self.cfg.use_state:
             feats.append(obs["state"])
