@@ -78,7 +78,6 @@ def main() -> int:
     from bikc.keyposes.label import label_dataset, validate_section
     from bikc.models.training import make_trainer
     from bikc.models.trajectory_generator import TrajectoryGenerator
-    from bikc.registry import to_container
 
     over = [f"train.precision={args.precision}", f"train.batch_size={args.batch_size}"]
     if args.small:
