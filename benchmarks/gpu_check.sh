@@ -22,7 +22,7 @@ if [ "$SMALL" = "--small" ]; then
   LAT=(--small --iters 3 --train-steps 1); LOAD=(--small --episodes 3 --batches 3 --workers 0,1 --train-steps 1)
   TRAIN=(--small --steps 6 --workers 0 --batch-size 8); FRAMES=96x128
 else
-  LAT=(--iters 20 --train-steps 3); LOAD=(--episodes 4 --batches 12 --workers 0,1,2,4)
+  LAT=(--iters 20 --train-steps 3); LOAD=(--episodes 6 --batches 12 --workers 0,1,2,4)
   TRAIN=(--steps 2000 --workers 8 --precision bf16-mixed); FRAMES=240x320
 fi
 $PY -c "import torch, json; print(json.dumps({'torch': torch.__version__, 'cuda': torch.cuda.is_available(),

@@ -4,7 +4,7 @@ the crop happens in the encoder, on the training device) with 0 (in-process), 1,
 beside the samples per second one training step of the image trajectory generator consumes at batch 64.
 One run, one machine: the ratio of the two says how many workers a step of a given time needs.
 
-  python benchmarks/loader.py [--episodes 4] [--batches 12] [--workers 0,1,2,4] [--small] [--out FILE]
+  python benchmarks/loader.py [--episodes 6] [--batches 12] [--workers 0,1,2,4] [--small] [--out FILE]
 
 The dataset is recorded once (Transfer Cube, top camera, 240x320, fast rendering) in --workdir (default
 a temp folder). --small: 96x128 frames, a narrow network and fewer batches (a quick check, as the tests
@@ -86,7 +86,7 @@ def step_rate(folder: Path, batch_size: int, small: bool, steps: int) -> float:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--episodes", type=int, default=6, help="recorded episodes (one held out; each worker needs one)")
     p.add_argument("--batches", type=int, default=12)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--workers", default="0,1,2,4")
@@ -97,11 +97,15 @@ def main() -> int:
     args = p.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     resolution = [96, 128] if args.small else [240, 320]
+    counts = [int(x) for x in args.workers.split(",") if x]
+    if not counts or max(counts) > args.episodes - 1:
+        raise SystemExit(f"--workers {args.workers}: each loader worker needs a training episode of its own "
+                         f"(--episodes {args.episodes} keeps {args.episodes - 1}); record more episodes")
     with tempfile.TemporaryDirectory() as tmp:
         work = (args.workdir or Path(tmp)).resolve()
         folder = dataset(work, args.episodes, resolution)
         rates = {}
-        for w in (int(x) for x in args.workers.split(",") if x):
+        for w in counts:
             rates[w] = round(loader_rate(folder, w, args.batches, args.batch_size), 1)
             print(f"loader, {w} workers: {rates[w]} samples/s", file=sys.stderr)
         consume = round(step_rate(folder, args.batch_size, args.small, args.train_steps), 1)
