@@ -12,6 +12,7 @@ from typing import Any
 from omegaconf import DictConfig
 
 from bikc.config import STAGE_ORDER, save_config, section
+from bikc.data.record import LATER_TASK_KEYS
 from bikc.errors import BikcError, ConfigError
 from bikc.registry import to_container
 
@@ -459,9 +460,8 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
-_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("task", "variant", []),
-               ("task", "object_scale", 0.8), ("task", "distractors", 3), ("task", "mode_ratio", 0.5),
-               ("train", "precision", "32"))
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"),
+               *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:

@@ -239,11 +239,11 @@ def check_out_dir(out: Path, overwrite: bool) -> dict[str, Any] | None:
 # Task settings added after recordings existed, left out of a recording's spec at these values (the
 # evaluation-only variants are refused while recording; mode_ratio only matters to multi-modal tasks), so
 # older datasets still match the spec of the same recording made now.
-_LATER_TASK_KEYS = {"variant": [], "object_scale": 0.8, "distractors": 3, "mode_ratio": 0.5}
+LATER_TASK_KEYS = {"variant": [], "object_scale": 0.8, "distractors": 3, "mode_ratio": 0.5}
 
 
 def recorded_task(task: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in task.items() if not (k in _LATER_TASK_KEYS and v == _LATER_TASK_KEYS[k])}
+    return {k: v for k, v in task.items() if not (k in LATER_TASK_KEYS and v == LATER_TASK_KEYS[k])}
 
 
 def _same_spec(stored: dict[str, Any] | None, spec: dict[str, Any]) -> bool:
