@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Image samples per second the DataModule delivers (JPEG decode, history stacking, collate; obs horizon 2;
 the crop happens in the encoder, on the training device) with 0 (in-process), 1, 2 and 4 loader workers,
-beside the samples per second one training step of the image trajectory generator consumes at batch 64.
-One run, one machine: the ratio of the two says how many workers a step of a given time needs.
+beside the samples per second one training step of the image trajectory generator consumes at batch 64,
+and the seconds a new epoch waits for its first batch with and without persistent workers. One run, one machine: the ratio of the two says how many workers a step of a given time needs.
 
   python benchmarks/loader.py [--episodes 6] [--batches 12] [--workers 0,1,2,4] [--small] [--out FILE]
 
@@ -52,6 +52,26 @@ def loader_rate(folder: Path, workers: int, batches: int, batch_size: int) -> fl
                     break
             assert batch["images"]["top"].shape[0] == batch_size
     return batches * batch_size / (time.perf_counter() - tic)
+
+
+def restart_seconds(folder: Path, workers: int, batch_size: int, persistent: bool) -> float:
+    """Seconds from the start of the second epoch to its first batch: with persistent workers (the
+    DataModule's choice) the workers and their shard readers carry over; without, they start again."""
+    from torch.utils.data import DataLoader
+
+    from bikc.data.datamodule import BikcDataModule, DataSpec
+
+    dm = BikcDataModule(DataSpec(folder=str(folder), cameras=["top"], batch_size=batch_size, num_workers=workers,
+                                 val_episodes=1, shuffle_buffer=256))
+    dm.setup()
+    loader = dm.train_dataloader()
+    if not persistent:
+        loader = DataLoader(loader.dataset, batch_size=batch_size, num_workers=workers, persistent_workers=False, drop_last=True)
+    for _ in loader:  # the first epoch
+        pass
+    tic = time.perf_counter()
+    next(iter(loader))
+    return time.perf_counter() - tic
 
 
 def step_rate(folder: Path, batch_size: int, small: bool, steps: int) -> float:
@@ -108,6 +128,11 @@ def main() -> int:
         for w in counts:
             rates[w] = round(loader_rate(folder, w, args.batches, args.batch_size), 1)
             print(f"loader, {w} workers: {rates[w]} samples/s", file=sys.stderr)
+        restart = {}
+        for w in [c for c in counts if c > 0]:
+            restart[w] = {kind: round(restart_seconds(folder, w, args.batch_size, kind == "persistent"), 2)
+                          for kind in ("not_persistent", "persistent")}
+            print(f"epoch restart, {w} workers: {restart[w]} s to the first batch", file=sys.stderr)
         consume = round(step_rate(folder, args.batch_size, args.small, args.train_steps), 1)
     one = rates.get(1) or max(rates.values())
     need = {f"{t:g} s step": math.ceil(args.batch_size / t / one) for t in (0.05, 0.1, 0.2, 0.5)}
@@ -116,6 +141,7 @@ def main() -> int:
     out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__},
            "resolution": resolution, "batch_size": args.batch_size, "obs_horizon": 2, "small": args.small,
            "loader_samples_per_s": {str(k): v for k, v in rates.items()},
+           "epoch_restart_s_to_first_batch": {str(k): v for k, v in restart.items()},
            "train_step_samples_per_s_this_cpu": consume,
            "loader_over_cpu_step": round(one / consume, 2),
            "workers_needed_at_one_worker_rate": need}

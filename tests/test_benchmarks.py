@@ -23,6 +23,7 @@ def test_gpu_check_script_runs_shrunken_on_the_cpu(tmp_path):
     loader = json.loads((tmp_path / "loader.json").read_text())
     assert set(loader["loader_samples_per_s"]) == {"0", "1"} and all(v > 0 for v in loader["loader_samples_per_s"].values())
     assert loader["train_step_samples_per_s_this_cpu"] > 0
+    assert set(loader["epoch_restart_s_to_first_batch"]["1"]) == {"persistent", "not_persistent"}
     train = json.loads((tmp_path / "train_image.json").read_text())
     assert train["steps"] == 6 and train["steps_per_s"] > 0 and train["device"] == "cpu"
     latency = json.loads((tmp_path / "latency.json").read_text())

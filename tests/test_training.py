@@ -147,6 +147,29 @@ def test_loader_workers_see_disjoint_episodes(shard):
     assert {e for e, _ in seen} == {0, 1}  # both training episodes, one per worker
 
 
+@pytest.mark.parametrize("workers", [0, 2])
+def test_image_loader_reshuffles_every_epoch_and_a_resumed_run_sees_the_same_order(shard, workers):
+    """The image stream with persistent workers: every epoch a new order of the same samples, and a stream
+    started at epoch 1 (a resumed run) serves what the uninterrupted one served in its second epoch."""
+
+    def order(loader):
+        return [(int(e), int(t)) for batch in loader for e, t in zip(batch["episode"], batch["t"], strict=True)]
+
+    spec = DataSpec(folder=str(shard), labels=LABELS, cameras=["top"], val_episodes=1, batch_size=8, num_workers=workers)
+    dm = BikcDataModule(spec)
+    dm.setup()
+    loader = dm.train_dataloader()
+    assert loader.persistent_workers == (workers > 0)
+    first, second = order(loader), order(loader)
+    assert sorted(first) == sorted(second) and len(set(first)) == len(first)
+    assert first != second  # reshuffled (before: the same order every epoch)
+    resumed = BikcDataModule(spec)
+    resumed.setup()
+    per_epoch = len(first) // spec.batch_size
+    resumed.load_state_dict({"global_step": per_epoch})  # resumed at the start of epoch 1
+    assert order(resumed.train_dataloader()) == second
+
+
 @pytest.mark.parametrize("switches", [{"precision": "bf16-mixed"}, {"channels_last": True},
                                       pytest.param({"compile": True}, marks=pytest.mark.slow)],  # inductor compiles for a while
                          ids=["bf16-mixed", "channels_last", "compile"])

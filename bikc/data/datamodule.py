@@ -182,11 +182,15 @@ class EpisodeStream(IterableDataset):
         self.spec, self.keys, self.labels, self.train = spec, list(keys), labels, train
         self.samples_per_epoch = samples_per_epoch  # over all consumers
         self.epoch = 0
+        # Training passes since the last set_epoch: Lightning never calls set_epoch on an iterable dataset,
+        # and a persistent loader worker keeps its own copy, so each pass counts itself: the epoch a pass
+        # shuffles for is epoch + passes - 1 (a new order every epoch, the same one in a resumed run).
+        self._passes = 0
         self.skip_batches = 0  # on resume: batches of the first epoch already trained on (see BikcDataModule)
         self.batch_size = 1
 
     def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
+        self.epoch, self._passes = epoch, 0
 
     def _episodes(self, mine: set[str]) -> Iterator[Episode]:
         manifest = read_manifest(self.spec.folder)
@@ -209,11 +213,12 @@ class EpisodeStream(IterableDataset):
                 f"each consumer needs at least one; use fewer workers or devices, or more episodes"
             )
         expand = EpisodeSamples(self.spec, self.labels, {k: i for i, k in enumerate(episode_keys(self.spec.folder))})
-        rng = random.Random(hash((self.spec.seed, self.epoch, cid)) & 0xFFFFFFFF)
         if not self.train:  # validation: one ordered pass over this consumer's episodes
             for ep in self._episodes(mine):
                 yield from expand(ep)
             return
+        self._passes += 1
+        rng = random.Random(hash((self.spec.seed, self.epoch + self._passes - 1, cid)) & 0xFFFFFFFF)
         produced = 0
         skip, self.skip_batches = _my_share(self.skip_batches) * self.batch_size, 0  # resuming mid-epoch
         while produced < quota:
@@ -249,7 +254,6 @@ class StateBatchStream(EpisodeStream):
         super().__init__(*args, **kwargs)
         self.batch_size = batch_size
         self._cache: dict[tuple[int, int], dict[str, np.ndarray]] = {}
-        self._passes = 0  # a new shuffle on every pass, whether or not anyone calls set_epoch
 
     def _arrays(self, cid: int, mine: set[str]) -> dict[str, np.ndarray]:
         key = (cid, len(mine))
@@ -365,8 +369,10 @@ class BikcDataModule(L.LightningDataModule):
             ds = self._streams[train]
             return DataLoader(ds, batch_size=None, num_workers=self.spec.num_workers, persistent_workers=self.spec.num_workers > 0)
         ds = EpisodeStream(self.spec, keys, self.labels, train, samples)
+        # Persistent workers: a worker's shard readers and decoders start once per fit, not once per epoch
+        # (each pass still shuffles anew, see EpisodeStream._passes).
         return DataLoader(ds, batch_size=self.spec.batch_size, num_workers=self.spec.num_workers,
-                          persistent_workers=False, drop_last=train, pin_memory=torch.cuda.is_available())
+                          persistent_workers=self.spec.num_workers > 0, drop_last=train, pin_memory=torch.cuda.is_available())
 
     def train_dataloader(self) -> DataLoader:
         world = torch.distributed.get_world_size() if torch.distributed.is_available() and torch.distributed.is_initialized() else 1
@@ -378,8 +384,7 @@ class BikcDataModule(L.LightningDataModule):
             stream = loader.dataset
             stream.skip_batches = self._resume_step % per_epoch
             stream.batch_size = self.spec.batch_size
-            if isinstance(stream, StateBatchStream):
-                stream._passes = self._resume_step // per_epoch  # the next pass is the epoch being resumed
+            stream._passes = self._resume_step // per_epoch  # the next pass is the epoch being resumed
             self._resume_step = 0
         return loader
 
