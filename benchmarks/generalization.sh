@@ -18,6 +18,7 @@ FLAT=${2:-sweep_s0}
 TASKS=${TASKS:-transfer_cube insertion}
 LIST=${VARIANTS_LIST:-size distractors}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
+source benchmarks/variants.sh
 
 for task in $TASKS; do
   runs=()
@@ -27,13 +28,8 @@ for task in $TASKS; do
     run=runs/$task/$m/$name
     [ -f "$run/results.json" ] || { echo "skip $run (not evaluated)"; continue; }
     runs+=("$run")
-    for v in $LIST; do
-      out=$run/evals/variant_$v
-      runs+=("$out")
-      [ -f "$out/results.json" ] && continue
-      $PY tools/eval.py --run "$run" --label "$m, $v" --out "$out" "task.variant=[$v]" evaluate.videos=0 2>&1 \
-        | grep -E "^\||error" || true
-    done
+    eval_variants "$run" "$m" $LIST
+    for v in $LIST; do runs+=("$run/evals/variant_$v"); done
   done
   $PY tools/compare.py "${runs[@]}" --out "runs/$task/generalization" > /dev/null
   echo "runs/$task/generalization.md"

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 MAIN = REPO / "configs" / "bikc_plus.yaml"
 
 
-RUN_FOLDERS = ("state", "real")  # folders of whole run configs (the others hold fragments)
+RUN_FOLDERS = ("state", "real", "small")  # folders of whole run configs (the others hold fragments)
 RUN_CONFIGS = sorted([*(REPO / "configs").glob("*.yaml"), *(p for f in RUN_FOLDERS for p in (REPO / "configs" / f).glob("*.yaml"))])
 
 
