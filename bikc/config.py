@@ -169,6 +169,10 @@ class TrainSection:
     precision: str = "32"
     channels_last: bool = False  # the image encoder's convolutions in channels-last memory layout (GPU tensor cores)
     compile: bool = False  # torch.compile the encoder and the head's network (in place: checkpoints unchanged)
+    # Keep a checkpoint every N training steps (checkpoints/snapshot-step=N.ckpt, with its EMA weights) beside
+    # last and best, e.g. to choose one by closed-loop success on the tuning seeds (tools/eval.py --trajectory
+    # CKPT evaluate.seed_set=tuning); 0: none. Changes no weights (not part of the stage keys).
+    snapshot_every_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
@@ -191,6 +195,8 @@ class TrainSection:
                 raise ValueError(msg)
         if self.state_noise < 0:
             raise ValueError(f"train.state_noise must be >= 0, got {self.state_noise}")
+        if self.snapshot_every_steps < 0:
+            raise ValueError(f"train.snapshot_every_steps must be >= 0 (0: no snapshots), got {self.snapshot_every_steps}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"train.threads must be >= 1 (or null: one per core), got {self.threads}")
 

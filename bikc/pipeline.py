@@ -244,7 +244,7 @@ def _fit(ctx: RunContext, level: str) -> None:
         raise ConfigError("train.precision=16-mixed needs a CUDA GPU (float16 autocast); on a CPU use bf16-mixed or 32")
     trainer = make_trainer(out, max_steps=max_steps, monitor=cls.monitor, devices=train.devices, accelerator=train.accelerator,
                            grad_clip=train.grad_clip, val_every_steps=train.val_every_steps, ema=train.ema,
-                           precision=train.precision)
+                           precision=train.precision, snapshot_every_steps=train.snapshot_every_steps)
     resume = None
     if last.is_file():
         if readable(last):
@@ -441,7 +441,7 @@ class Stage:
 
 
 _HOW_TRAINING_RUNS = ("train.num_workers", "train.devices", "train.accelerator", "train.val_every_steps", "train.threads",
-                      "train.channels_last", "train.compile")
+                      "train.channels_last", "train.compile", "train.snapshot_every_steps")
 _UPSTREAM = ("seed", "task", "data", "keyposes")
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("record", stage_record),

@@ -132,7 +132,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     common = ("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
               "run.name=e2e", "data.episodes=3", "data.workers=1", *TINY_STATE, "keypose_predictor.max_steps=4",
               "train.threads=1")
-    out = fit(*common)
+    out = fit(*common, "train.snapshot_every_steps=2")  # kept snapshots change no weights: the skip below still skips
     assert out.returncode == 0, out.stderr[-3000:]
     assert "keypose_predictor: training on the CPU with 1 torch threads" in out.stderr
     run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "e2e"
@@ -140,6 +140,8 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
         info = json.loads((run / level / "fit.json").read_text())
         assert info["steps"] == steps and metric in info["metrics"]  # a level's own max_steps wins over train's
         assert (run / level / "checkpoints" / "last.ckpt").is_file()
+        snaps = sorted(p.name for p in (run / level / "checkpoints").glob("snapshot-*.ckpt"))
+        assert snaps == [f"snapshot-step={n}.ckpt" for n in range(2, steps + 1, 2)], snaps
         assert list((run / level).glob("events.out.tfevents.*"))  # TensorBoard names it <method>/<run>/<level>
     res = json.loads((run / "results.json").read_text())
     a = res["aggregate"]

@@ -111,8 +111,11 @@ def test_resume_continues_the_step_count_and_ema(shard, tmp_path):
     spec, enc, net, train = _modules(dm, False)
     build = lambda: TrajectoryGenerator({"keypose": "next", "horizon": 16, "encoder": enc, "network": net,  # noqa: E731
                                          "head": {"name": "consistency"}}, spec, dm.stats, {**train, "max_steps": 8})
-    first = make_trainer(tmp_path, max_steps=4, monitor="val/action_mse", accelerator="cpu", progress=False)
+    first = make_trainer(tmp_path, max_steps=4, monitor="val/action_mse", accelerator="cpu", progress=False, snapshot_every_steps=2)
     first.fit(build(), datamodule=dm)
+    for n in (2, 4):  # train.snapshot_every_steps: kept checkpoints, each with its EMA weights
+        snap = torch.load(tmp_path / "checkpoints" / f"snapshot-step={n}.ckpt", weights_only=False)
+        assert snap["global_step"] == n and "ema_state_dict" in snap
     ckpt = tmp_path / "checkpoints" / "last.ckpt"
     state = torch.load(ckpt, weights_only=False)
     assert state["global_step"] == 4 and "ema_state_dict" in state

@@ -174,6 +174,7 @@ def make_trainer(
     log_every_steps: int = 10,
     max_epochs: int = -1,
     precision: str = "32",
+    snapshot_every_steps: int = 0,
 ) -> L.Trainer:
     run_dir = Path(run_dir)
     tidy_lightning_logging()
@@ -182,6 +183,9 @@ def make_trainer(
         cbs.append(EMA())
     cbs.append(ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="best-{step}", monitor=monitor, mode=mode,
                                save_last=True, save_top_k=1))
+    if snapshot_every_steps:  # kept, never pruned: snapshot-step=N.ckpt
+        cbs.append(ModelCheckpoint(dirpath=run_dir / "checkpoints", filename="snapshot-{step}", monitor=None,
+                                   every_n_train_steps=snapshot_every_steps, save_top_k=-1, save_last=False))
     # event files right in the level's folder: TensorBoard names the run <method>/<run>/<level>
     logger = TensorBoardLogger(str(run_dir), name="", version="", default_hp_metric=False)
     if not fast_dev_run:
