@@ -3,7 +3,7 @@
 # config (configs/small/bikc_plus.yaml: the top camera at 72x96, a width-8 ResNet-18, no object poses)
 # trained once per task, then evaluated on the same 50 evaluation seeds unchanged and under each
 # evaluation-only variant (bikc/envs/variants.py): colour (other object colours), size (objects scaled by
-# task.object_scale) and distractors (task.distractors objects on the table). About 40 minutes a task here.
+# task.object_scale) and distractors (task.distractors objects on the table). About 35 minutes a task here (Insertion: 27.5 min training and evaluation, 6 min the variants).
 #
 # Usage: bash benchmarks/generalization_image.sh [run-name]   (default small_s0; a rerun skips what is done)
 # Tables: runs/<task>/generalization_image.md
