@@ -460,7 +460,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
-_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"),
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", "next"),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"))
 
 

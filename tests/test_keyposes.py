@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import bikc.builtins  # noqa: F401
 from bikc.keyposes.coordination import ContactSequence, close_gaps, identify_coordination, principle_handover
@@ -144,6 +145,34 @@ def test_bimanual_gap_merges_close_keyposes_into_the_later_one():
     out = enforce_bimanual_gap(CoordinationMerge()(arms, np.zeros(T, bool), q), q, 60)
     assert out.steps == [0, 150, 399] and out.arm_steps["left"] == [0, 399]
     np.testing.assert_array_equal(out.keyposes[1], np.r_[q[399, :7], q[150, 7:]])
+
+
+def test_bimanual_gap_share_gives_a_merged_arm_its_own_state_at_the_survivor():
+    """keyposes.bimanual_merge: share: the arm whose event came first shares the later survivor, so its
+    part is its own state there, not its next keypose far ahead (what "next" gives)."""
+    T = 400
+    q = np.arange(T, dtype=np.float64)[:, None] * np.ones((1, 14))
+    arms = {"left": [0, 163, 244, 336, 399], "right": [0, 154, 167, 245, 344, 399]}  # an Insertion demo's events
+    merged = CoordinationMerge()(arms, np.zeros(T, bool), q)
+    nxt = enforce_bimanual_gap(merged, q, 70)
+    shared = enforce_bimanual_gap(merged, q, 70, share=True)
+    assert nxt.steps == shared.steps == [0, 167, 245, 399]
+    assert nxt.arm_steps["left"] == [0, 399]  # the left arm's grasp and lift merged away: it heads for the end
+    np.testing.assert_array_equal(nxt.keyposes[1, :7], q[399, :7])
+    assert shared.arm_steps == {"left": [0, 167, 245, 399], "right": [0, 167, 245, 399]}
+    np.testing.assert_array_equal(shared.keyposes, q[[0, 167, 245, 399]])  # both arms' state at each survivor
+
+
+def test_bimanual_merge_setting_is_checked_and_names_its_own_sidecar():
+    from bikc.keyposes.label import stored_settings
+    from bikc.keyposes.settings import KeyposeSection
+
+    assert KeyposeSection().sidecar_name() == "sim_contact-coordination"
+    assert "bimanual_merge" not in stored_settings(KeyposeSection())  # older sidecars stay valid
+    share = KeyposeSection(bimanual_merge="share")
+    assert share.sidecar_name() == "sim_contact-coordination-share" and stored_settings(share)["bimanual_merge"] == "share"
+    with pytest.raises(ValueError, match="bimanual_merge"):
+        KeyposeSection(bimanual_merge="later")
 
 
 def test_stage1_helpers():

@@ -73,6 +73,8 @@ def stored_settings(section: KeyposeSection) -> dict[str, Any]:
     from bikc.keyposes.vlm import redact_url
 
     out = dataclasses.asdict(section)
+    if out.get("bimanual_merge") == "next":  # the default: sidecars written before the setting existed stay valid
+        out.pop("bimanual_merge")
     ident = out.get("identifier") or {}
     if isinstance(ident.get("base_url"), str):
         ident["base_url"] = redact_url(ident["base_url"])
@@ -100,7 +102,8 @@ class Labeller:
             raise DataError(f"episode {ep.key}: the identifier gave {seq.length} contact graphs for {sig.length} steps")
         coord = identify_coordination(seq, s.principles, s.handover_max_gap, s.fill_gap)
         poses = keypose_poses(ep)
-        merged = enforce_bimanual_gap(self.merge(raw, coord.mask, poses), poses, s.bimanual_min_gap)
+        merged = enforce_bimanual_gap(self.merge(raw, coord.mask, poses), poses, s.bimanual_min_gap,
+                                      share=s.bimanual_merge == "share")
         warnings = []
         for arm, steps in raw.items():
             if len(steps) <= 2:

@@ -43,7 +43,7 @@ def _next_at_or_after(steps: list[int], t: int) -> int:
     return steps[-1]
 
 
-def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: int) -> BimanualKeyposes:
+def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: int, share: bool = False) -> BimanualKeyposes:
     """Merge bimanual keyposes closer than ``min_gap`` steps (a cluster spans less than ``min_gap`` from
     its first step): the cluster's last step survives, since its sub-stage is complete only once all of
     its events happened, and it is in coordination mode if any keypose of its cluster was. An arm's own
@@ -51,7 +51,12 @@ def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: in
     for its next keypose: were its earlier pose kept as its part of the survivor, the reach rule's
     "either arm" would fire as soon as that arm got there, before the survivor's own event (a left arm
     waiting near the handover point would end the right arm's grasp sub-stage). The first and last
-    steps always stay; steps within ``min_gap`` of the start form their own clusters."""
+    steps always stay; steps within ``min_gap`` of the start form their own clusters.
+
+    ``share``: an arm's merged keypose moves to the survivor instead (``keyposes.bimanual_merge: share``),
+    so its part of the survivor is its own state at that step. Whether an arm's event came a few steps
+    before or after the other arm's then no longer decides whether its target in that sub-stage is this
+    pose or one far ahead."""
     steps = list(merged.steps)
     if min_gap <= 1 or len(steps) <= 2:
         return merged
@@ -72,7 +77,10 @@ def enforce_bimanual_gap(merged: BimanualKeyposes, qpos: np.ndarray, min_gap: in
         cluster.append(t)
     close(cluster)  # holds the last step, which therefore survives
     kept = sorted(set(survivor.values()))
-    arm_steps = {arm: [t for t in s if survivor[t] == t] for arm, s in merged.arm_steps.items()}
+    if share:
+        arm_steps = {arm: sorted({survivor[t] for t in s}) for arm, s in merged.arm_steps.items()}
+    else:
+        arm_steps = {arm: [t for t in s if survivor[t] == t] for arm, s in merged.arm_steps.items()}
     keyposes = np.zeros((len(kept), qpos.shape[1]), dtype=np.float64)
     for j, t in enumerate(kept):
         for arm, sl in ARM_SLICE.items():

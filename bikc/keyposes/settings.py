@@ -22,6 +22,11 @@ class KeyposeSection:
     # Steps between two bimanual keyposes (after merging both arms'): closer ones merge into the later
     # one. 1 keeps every merged keypose (two arms' events 2 steps apart make a 2-step sub-stage).
     bimanual_min_gap: int = 1
+    # What an arm's keypose that merged into the other arm's later one becomes: "next" (the arm heads for
+    # its next keypose of its own in that sub-stage) or "share" (the arm shares the survivor: its part of
+    # the keypose is its own state at the survivor's step). "share" keeps each arm's part the same kind of
+    # pose in every demonstration whichever arm's event came a few steps later; "next" does not.
+    bimanual_merge: str = "next"
     identifier: dict[str, Any] = _node("sim_contact")
     merge: dict[str, Any] = _node("coordination")
     principles: list[int] = field(default_factory=lambda: [1, 2, 3])
@@ -29,17 +34,20 @@ class KeyposeSection:
     fill_gap: int = 5  # coordination gaps this short are closed (contact flicker)
     objects: list[str] = field(default_factory=list)  # for the VLM prompt; default: the episode's entities
     surfaces: list[str] = field(default_factory=lambda: ["table"])
-    name: str | None = None  # sidecar name; default "<identifier>-<merge>"
+    name: str | None = None  # sidecar name; default "<identifier>-<merge>" (+ "-share")
 
     def __post_init__(self) -> None:
         if self.min_gap < 1 or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
             raise ValueError("min_gap and bimanual_min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
+        if self.bimanual_merge not in ("next", "share"):
+            raise ValueError(f"keyposes.bimanual_merge is 'next' or 'share', got {self.bimanual_merge!r}")
         bad = [p for p in self.principles if p not in (1, 2, 3)]
         if bad:
             raise ValueError(f"principles are 1, 2 and 3; got {bad}")
 
     def sidecar_name(self) -> str:
-        return self.name or f"{self.identifier['name']}-{self.merge['name']}"
+        default = f"{self.identifier['name']}-{self.merge['name']}" + ("-share" if self.bimanual_merge == "share" else "")
+        return self.name or default
 
 
 def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:
