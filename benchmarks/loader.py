@@ -2,7 +2,8 @@
 """Image samples per second the DataModule delivers (JPEG decode, history stacking, collate; obs horizon 2;
 the crop happens in the encoder, on the training device) with 0 (in-process), 1, 2 and 4 loader workers,
 beside the samples per second one training step of the image trajectory generator consumes at batch 64,
-and the seconds a new epoch waits for its first batch with and without persistent workers. One run, one machine: the ratio of the two says how many workers a step of a given time needs.
+and the seconds a new epoch waits for its first batch with and without persistent workers. One run, one
+machine: the ratio of the two rates says how many workers a step of a given time needs.
 
   python benchmarks/loader.py [--episodes 6] [--batches 12] [--workers 0,1,2,4] [--small] [--out FILE]
 
@@ -34,13 +35,19 @@ def dataset(work: Path, episodes: int, resolution: list[int]) -> Path:
     return out
 
 
-def loader_rate(folder: Path, workers: int, batches: int, batch_size: int) -> float:
-    """Samples per second over ``batches`` batches, after two warm-up batches (workers started)."""
+def image_datamodule(folder: Path, workers: int, batch_size: int):
+    """The top-camera DataModule both measurements read, set up."""
     from bikc.data.datamodule import BikcDataModule, DataSpec
 
     dm = BikcDataModule(DataSpec(folder=str(folder), cameras=["top"], batch_size=batch_size, num_workers=workers,
                                  val_episodes=1, shuffle_buffer=256))
     dm.setup()
+    return dm
+
+
+def loader_rate(folder: Path, workers: int, batches: int, batch_size: int) -> float:
+    """Samples per second over ``batches`` batches, after two warm-up batches (workers started)."""
+    dm = image_datamodule(folder, workers, batch_size)
     got, tic = 0, None
     while got < batches:  # the epoch may be shorter than the batches asked: start another
         for i, batch in enumerate(dm.train_dataloader()):
@@ -59,12 +66,7 @@ def restart_seconds(folder: Path, workers: int, batch_size: int, persistent: boo
     DataModule's choice) the workers and their shard readers carry over; without, they start again."""
     from torch.utils.data import DataLoader
 
-    from bikc.data.datamodule import BikcDataModule, DataSpec
-
-    dm = BikcDataModule(DataSpec(folder=str(folder), cameras=["top"], batch_size=batch_size, num_workers=workers,
-                                 val_episodes=1, shuffle_buffer=256))
-    dm.setup()
-    loader = dm.train_dataloader()
+    loader = image_datamodule(folder, workers, batch_size).train_dataloader()
     if not persistent:
         loader = DataLoader(loader.dataset, batch_size=batch_size, num_workers=workers, persistent_workers=False, drop_last=True)
     for _ in loader:  # the first epoch
