@@ -25,7 +25,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from bikc.errors import BikcError, ConfigError
 from bikc.files import atomic_write_text
-from bikc.keyposes.settings import KeyposeSection
+from bikc.keyposes.settings import KeyposeSection, resolve_task_choice
 from bikc.registry import (
     ENCODERS,
     HEADS,
@@ -459,6 +459,8 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     try:
         top = validate_dataclass(BikcConfig, container, where="", what="the run config")
         resolved = dataclasses.asdict(top)
+        if resolved.get("keyposes") is not None:  # bimanual_merge: task -> the task's choice, saved resolved
+            resolved["keyposes"] = resolve_task_choice(resolved["keyposes"], resolved["task"].get("name"))
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)

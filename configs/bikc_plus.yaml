@@ -29,6 +29,7 @@ keyposes:              # paper Sec. IV-B; per-task presets: keyposes=@configs/ke
     - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
   min_gap: 10
   bimanual_min_gap: 70   # merged keyposes closer than this merge into the later one (1 = none)
+  bimanual_merge: task   # what the merged arm's part becomes: the task's choice (share on Insertion, next elsewhere)
   identifier: {name: sim_contact}   # or vlm (a chat-completions endpoint), or gripper (proprioceptive)
   merge: {name: coordination}       # BiKC+'s coordination-driven merging
   principles: [1, 2, 3]

@@ -175,6 +175,25 @@ def test_bimanual_merge_setting_is_checked_and_names_its_own_sidecar():
         KeyposeSection(bimanual_merge="later")
 
 
+def test_bimanual_merge_task_resolves_to_each_tasks_choice_and_is_refused_unresolved(tmp_path):
+    from pathlib import Path
+
+    from bikc.config import load_config
+    from bikc.errors import ConfigError
+    from bikc.keyposes.label import Labeller, load_preset
+    from bikc.keyposes.settings import KeyposeSection
+
+    repo = Path(__file__).resolve().parents[1]
+    state = repo / "configs/state/bikc_plus.yaml"
+    assert load_config(state).keyposes.bimanual_merge == "next"  # Transfer Cube
+    assert load_config(state, ["task=insertion"]).keyposes.bimanual_merge == "share"
+    assert load_config(state, ["task=insertion", "keyposes.bimanual_merge=next"]).keyposes.bimanual_merge == "next"
+    assert load_preset(None, "insertion", [], repo).bimanual_merge == "share"  # the label CLI's presets too
+    assert load_preset(None, "transfer_cube", [], repo).sidecar_name() == "sim_contact-coordination"
+    with pytest.raises(ConfigError, match="bimanual_merge is 'task' but no task"):
+        Labeller(KeyposeSection(bimanual_merge="task"))
+
+
 def test_stage1_helpers():
     assert onsets(np.array([1, 0, 1, 1, 0, 1])) == [2, 5]
     assert min_gap_filter([3, 5, 20, 22, 95], 100, 10) == [0, 20, 99]

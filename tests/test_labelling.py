@@ -13,7 +13,7 @@ from bikc.config import load_config, read_yaml
 from bikc.data.record import RecordSpec, record_dataset
 from bikc.data.shards import DataError
 from bikc.data.sidecar import read_sidecar
-from bikc.keyposes.label import label_dataset, validate_section
+from bikc.keyposes.label import label_dataset, resolve_task_choice, validate_section
 from bikc.keyposes.score import score_identifier
 from bikc.registry import to_container
 
@@ -32,7 +32,7 @@ def recorded(tmp_path_factory, copy_recorded):
 def preset(task: str, **over):
     node = to_container(read_yaml(REPO / "configs" / "keyposes" / f"{task}.yaml"))
     node.update(over)
-    return validate_section(node)
+    return validate_section(resolve_task_choice(node, task))
 
 
 def test_sim_contact_transfer_keyposes(recorded):
@@ -69,8 +69,9 @@ def test_without_a_bimanual_gap_the_two_arms_events_make_micro_substages(recorde
 
 def test_sim_contact_insertion_contact_phase_is_coordination(recorded):
     _, ins = recorded
-    label_dataset(ins, preset("insertion"))
-    (lab,) = read_sidecar(ins, "sim_contact-coordination")["episodes"].values()
+    path, _ = label_dataset(ins, preset("insertion"))
+    assert path.name == "sim_contact-coordination-share.json"  # the task's choice of bimanual_merge
+    (lab,) = read_sidecar(ins, "sim_contact-coordination-share")["episodes"].values()
     peg_socket = [c for c in lab["contacts"] if sorted(c["edge"]) == ["peg", "socket"]]
     assert peg_socket
     first_contact = peg_socket[0]["runs"][0][0]

@@ -11,7 +11,7 @@ import torch
 import bikc.builtins  # noqa: F401
 from bikc.config import read_yaml
 from bikc.data.datamodule import BikcDataModule, DataSpec, chunk_indices, substage_index
-from bikc.keyposes.label import label_dataset, validate_section
+from bikc.keyposes.label import label_dataset, resolve_task_choice, validate_section
 from bikc.models.keypose_predictor import KeyposePredictor
 from bikc.models.training import make_trainer
 from bikc.models.trajectory_generator import TrajectoryGenerator
@@ -25,7 +25,7 @@ LABELS = "sim_contact-coordination"
 def shard(copy_recorded):
     """Three recorded, labelled transfer_cube episodes with a small top camera (two train, one val)."""
     folder = copy_recorded("train")
-    label_dataset(folder, validate_section(to_container(read_yaml(REPO / "configs/keyposes/transfer_cube.yaml"))))
+    label_dataset(folder, validate_section(resolve_task_choice(to_container(read_yaml(REPO / "configs/keyposes/transfer_cube.yaml")), "transfer_cube")))
     return folder
 
 

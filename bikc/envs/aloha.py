@@ -162,6 +162,9 @@ class AlohaTask:
     object_dim: int = 0  # length of the object-state vector (7 per free body: position + quaternion)
     object_bodies: tuple[str, ...] = ()  # the bodies of the task's objects (what the size variant scales)
     variant_colours: dict[str, list[float]] = {}  # geom -> rgba under the colour variant
+    # keyposes.bimanual_merge: task resolves to this: "next" (an arm's keypose merged into the other arm's
+    # later one heads for its next keypose) or "share" (bikc/keyposes/settings.py)
+    bimanual_merge: str = "next"
 
     def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
         self.cfg = cfg or TaskConfig()

@@ -125,6 +125,10 @@ class Insertion(AlohaTask):
     # a green peg (and the socket's pin) in a yellow socket
     variant_colours = {"red_peg": [0.1, 0.7, 0.2, 1.0], "pin": [0.1, 0.7, 0.2, 1.0],
                        **{f"socket-{i}": [0.95, 0.8, 0.1, 1.0] for i in range(1, 5)}}
+    # Both grasps fall within bimanual_min_gap and which comes last varies: with "next", the arm whose
+    # grasp came first gets a later keypose (lift or the insertion pose) as its part of keypose 1 in some
+    # demonstrations and its grasp in others; "share" keeps it the arm's own state at the grasp step.
+    bimanual_merge = "share"
     PEG_Z = 0.01
     SOCKET_Z = 0.022
     expert_plan = staticmethod(insertion_plan)

@@ -22,7 +22,7 @@ from bikc.keyposes.identifiers import IdentifyContext
 from bikc.keyposes.kinematics import ArmKinematics
 from bikc.keyposes.merging import enforce_bimanual_gap
 from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
-from bikc.keyposes.settings import KeyposeSection, validate_section  # noqa: F401  - re-exported
+from bikc.keyposes.settings import KeyposeSection, resolve_task_choice, validate_section  # noqa: F401  - re-exported
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
 
 # Control steps between a perturbed target and the joints showing it. Measured on Transfer Cube (6 seeds,
@@ -64,7 +64,7 @@ def load_preset(preset: str | Path | None, task: str | None, overrides: list[str
         logging.getLogger(__name__).warning("no keypose preset %s for task %s; using the built-in defaults", path, task)
         node = OmegaConf.create({})
     apply_overrides(node, overrides)
-    return validate_section(to_container(node))
+    return validate_section(resolve_task_choice(to_container(node), task))
 
 
 def stored_settings(section: KeyposeSection) -> dict[str, Any]:
@@ -86,6 +86,7 @@ class Labeller:
 
     def __init__(self, section: KeyposeSection, cache_dir: Path | None = None) -> None:
         self.section = validate_section(section)
+        self.section.sidecar_name()  # refuses an unresolved bimanual_merge: task
         self.rules = [KEYPOSE_RULES.build(r, where=f"keyposes.rules[{i}]") for i, r in enumerate(self.section.rules)]
         self.identifier = MODE_IDENTIFIERS.build(self.section.identifier, where="keyposes.identifier")
         self.merge = MERGE_STRATEGIES.build(self.section.merge, where="keyposes.merge")

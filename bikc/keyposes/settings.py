@@ -25,7 +25,9 @@ class KeyposeSection:
     # What an arm's keypose that merged into the other arm's later one becomes: "next" (the arm heads for
     # its next keypose of its own in that sub-stage) or "share" (the arm shares the survivor: its part of
     # the keypose is its own state at the survivor's step). "share" keeps each arm's part the same kind of
-    # pose in every demonstration whichever arm's event came a few steps later; "next" does not.
+    # pose in every demonstration whichever arm's event came a few steps later; "next" does not. "task":
+    # the task's own choice (its class attribute ``bimanual_merge``: share on Insertion, next elsewhere),
+    # resolved where the task is known (loading a run config, or a keypose preset for a task).
     bimanual_merge: str = "next"
     identifier: dict[str, Any] = _node("sim_contact")
     merge: dict[str, Any] = _node("coordination")
@@ -39,15 +41,38 @@ class KeyposeSection:
     def __post_init__(self) -> None:
         if self.min_gap < 1 or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
             raise ValueError("min_gap and bimanual_min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
-        if self.bimanual_merge not in ("next", "share"):
-            raise ValueError(f"keyposes.bimanual_merge is 'next' or 'share', got {self.bimanual_merge!r}")
+        if self.bimanual_merge not in ("next", "share", "task"):
+            raise ValueError(f"keyposes.bimanual_merge is 'next', 'share' or 'task' (the task's choice), got {self.bimanual_merge!r}")
         bad = [p for p in self.principles if p not in (1, 2, 3)]
         if bad:
             raise ValueError(f"principles are 1, 2 and 3; got {bad}")
 
     def sidecar_name(self) -> str:
+        if self.bimanual_merge == "task":
+            from bikc.errors import ConfigError
+
+            raise ConfigError("keyposes.bimanual_merge is 'task' but no task was given to resolve it against: "
+                              "set it to 'next' or 'share', or load the section with its task")
         default = f"{self.identifier['name']}-{self.merge['name']}" + ("-share" if self.bimanual_merge == "share" else "")
         return self.name or default
+
+
+def task_bimanual_merge(task: str | None) -> str:
+    """The ``bimanual_merge`` a task asks for (its class attribute; "next" for a task without one)."""
+    if not task:
+        return "next"
+    from bikc.plugins import load_builtins
+    from bikc.registry import TASKS
+
+    load_builtins()
+    return str(getattr(TASKS.get(task, where="task.name").cls, "bimanual_merge", "next"))
+
+
+def resolve_task_choice(node: dict[str, Any], task: str | None) -> dict[str, Any]:
+    """``node`` (a keyposes section as a mapping) with ``bimanual_merge: task`` replaced by the task's choice."""
+    if node.get("bimanual_merge") == "task":
+        node = {**node, "bimanual_merge": task_bimanual_merge(task)}
+    return node
 
 
 def validate_section(node: dict[str, Any] | KeyposeSection) -> KeyposeSection:

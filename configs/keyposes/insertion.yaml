@@ -4,6 +4,7 @@ rules:
   - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
 min_gap: 10
 bimanual_min_gap: 70   # merges keyposes of the two arms closer than this (the later survives)
+bimanual_merge: task   # the task's choice: share on Insertion, next on Transfer Cube (next | share | task)
 identifier: {name: sim_contact}
 merge: {name: coordination}
 principles: [1, 2, 3]

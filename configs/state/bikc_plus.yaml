@@ -32,6 +32,9 @@ keyposes:                # paper Sec. IV-B
   min_gap: 10
   bimanual_min_gap: 70   # merged keyposes closer than this merge into the later one: start / grasp / handover /
                          # end on Transfer (the paper's structure) instead of 2-step micro sub-stages; 1 = none
+  bimanual_merge: task   # the merged arm's part of the survivor: the task's choice, share on Insertion (each arm's
+                         # own state there; measured: keypose-1 error 0.109 -> 0.033, insert 37 -> 49%), next on
+                         # Transfer (share would make the left arm's grasp-stage target a pose on its way)
   identifier: {name: sim_contact}
   merge: {name: coordination}
   principles: [1, 2, 3]
