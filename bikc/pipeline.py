@@ -14,6 +14,7 @@ from omegaconf import DictConfig
 from bikc.config import STAGE_ORDER, save_config, section
 from bikc.data.record import LATER_TASK_KEYS
 from bikc.errors import BikcError, ConfigError
+from bikc.keyposes.settings import DEFAULT_BIMANUAL_MERGE
 from bikc.registry import to_container
 
 log = logging.getLogger("bikc")
@@ -460,7 +461,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
-_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", "next"),
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"))
 
 

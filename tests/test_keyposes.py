@@ -175,7 +175,7 @@ def test_bimanual_merge_setting_is_checked_and_names_its_own_sidecar():
         KeyposeSection(bimanual_merge="later")
 
 
-def test_bimanual_merge_task_resolves_to_each_tasks_choice_and_is_refused_unresolved(tmp_path):
+def test_bimanual_merge_task_resolves_to_each_tasks_choice_and_is_refused_unresolved():
     from pathlib import Path
 
     from bikc.config import load_config

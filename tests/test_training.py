@@ -9,13 +9,11 @@ import pytest
 import torch
 
 import bikc.builtins  # noqa: F401
-from bikc.config import read_yaml
 from bikc.data.datamodule import BikcDataModule, DataSpec, chunk_indices, substage_index
-from bikc.keyposes.label import label_dataset, resolve_task_choice, validate_section
+from bikc.keyposes.label import label_dataset, load_preset
 from bikc.models.keypose_predictor import KeyposePredictor
 from bikc.models.training import make_trainer
 from bikc.models.trajectory_generator import TrajectoryGenerator
-from bikc.registry import to_container
 
 REPO = Path(__file__).resolve().parents[1]
 LABELS = "sim_contact-coordination"
@@ -25,7 +23,7 @@ LABELS = "sim_contact-coordination"
 def shard(copy_recorded):
     """Three recorded, labelled transfer_cube episodes with a small top camera (two train, one val)."""
     folder = copy_recorded("train")
-    label_dataset(folder, validate_section(resolve_task_choice(to_container(read_yaml(REPO / "configs/keyposes/transfer_cube.yaml")), "transfer_cube")))
+    label_dataset(folder, load_preset(None, "transfer_cube", [], REPO))
     return folder
 
 

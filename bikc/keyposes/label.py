@@ -22,7 +22,12 @@ from bikc.keyposes.identifiers import IdentifyContext
 from bikc.keyposes.kinematics import ArmKinematics
 from bikc.keyposes.merging import enforce_bimanual_gap
 from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
-from bikc.keyposes.settings import KeyposeSection, resolve_task_choice, validate_section  # noqa: F401  - re-exported
+from bikc.keyposes.settings import (  # noqa: F401  - KeyposeSection, resolve_task_choice, validate_section re-exported
+    DEFAULT_BIMANUAL_MERGE,
+    KeyposeSection,
+    resolve_task_choice,
+    validate_section,
+)
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
 
 # Control steps between a perturbed target and the joints showing it. Measured on Transfer Cube (6 seeds,
@@ -73,7 +78,7 @@ def stored_settings(section: KeyposeSection) -> dict[str, Any]:
     from bikc.keyposes.vlm import redact_url
 
     out = dataclasses.asdict(section)
-    if out.get("bimanual_merge") == "next":  # the default: sidecars written before the setting existed stay valid
+    if out.get("bimanual_merge") == DEFAULT_BIMANUAL_MERGE:  # the default: sidecars written before the setting existed stay valid
         out.pop("bimanual_merge")
     ident = out.get("identifier") or {}
     if isinstance(ident.get("base_url"), str):
@@ -86,7 +91,7 @@ class Labeller:
 
     def __init__(self, section: KeyposeSection, cache_dir: Path | None = None) -> None:
         self.section = validate_section(section)
-        self.section.sidecar_name()  # refuses an unresolved bimanual_merge: task
+        self.section.check_resolved()
         self.rules = [KEYPOSE_RULES.build(r, where=f"keyposes.rules[{i}]") for i, r in enumerate(self.section.rules)]
         self.identifier = MODE_IDENTIFIERS.build(self.section.identifier, where="keyposes.identifier")
         self.merge = MERGE_STRATEGIES.build(self.section.merge, where="keyposes.merge")

@@ -5,6 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+# keyposes.bimanual_merge: the values a section may hold once resolved, and the default (sidecars, stage
+# keys and tasks that name none leave it out or fall back to it).
+BIMANUAL_MERGES = ("next", "share")
+DEFAULT_BIMANUAL_MERGE = "next"
+
 
 def _node(name: str, **kw: Any) -> Any:
     return field(default_factory=lambda: {"name": name, **kw})
@@ -28,7 +33,7 @@ class KeyposeSection:
     # pose in every demonstration whichever arm's event came a few steps later; "next" does not. "task":
     # the task's own choice (its class attribute ``bimanual_merge``: share on Insertion, next elsewhere),
     # resolved where the task is known (loading a run config, or a keypose preset for a task).
-    bimanual_merge: str = "next"
+    bimanual_merge: str = DEFAULT_BIMANUAL_MERGE
     identifier: dict[str, Any] = _node("sim_contact")
     merge: dict[str, Any] = _node("coordination")
     principles: list[int] = field(default_factory=lambda: [1, 2, 3])
@@ -41,18 +46,22 @@ class KeyposeSection:
     def __post_init__(self) -> None:
         if self.min_gap < 1 or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
             raise ValueError("min_gap and bimanual_min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
-        if self.bimanual_merge not in ("next", "share", "task"):
+        if self.bimanual_merge not in (*BIMANUAL_MERGES, "task"):
             raise ValueError(f"keyposes.bimanual_merge is 'next', 'share' or 'task' (the task's choice), got {self.bimanual_merge!r}")
         bad = [p for p in self.principles if p not in (1, 2, 3)]
         if bad:
             raise ValueError(f"principles are 1, 2 and 3; got {bad}")
 
-    def sidecar_name(self) -> str:
+    def check_resolved(self) -> None:
+        """Refuse a ``bimanual_merge: task`` that was never resolved against a task (resolve_task_choice)."""
         if self.bimanual_merge == "task":
             from bikc.errors import ConfigError
 
             raise ConfigError("keyposes.bimanual_merge is 'task' but no task was given to resolve it against: "
                               "set it to 'next' or 'share', or load the section with its task")
+
+    def sidecar_name(self) -> str:
+        self.check_resolved()
         default = f"{self.identifier['name']}-{self.merge['name']}" + ("-share" if self.bimanual_merge == "share" else "")
         return self.name or default
 
@@ -60,12 +69,12 @@ class KeyposeSection:
 def task_bimanual_merge(task: str | None) -> str:
     """The ``bimanual_merge`` a task asks for (its class attribute; "next" for a task without one)."""
     if not task:
-        return "next"
+        return DEFAULT_BIMANUAL_MERGE
     from bikc.plugins import load_builtins
     from bikc.registry import TASKS
 
     load_builtins()
-    return str(getattr(TASKS.get(task, where="task.name").cls, "bimanual_merge", "next"))
+    return str(getattr(TASKS.get(task, where="task.name").cls, "bimanual_merge", DEFAULT_BIMANUAL_MERGE))
 
 
 def resolve_task_choice(node: dict[str, Any], task: str | None) -> dict[str, Any]:
