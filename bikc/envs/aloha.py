@@ -21,7 +21,6 @@ import numpy as np
 
 from bikc.envs.gl import ensure_gl
 from bikc.errors import ConfigError
-from bikc.keyposes.settings import DEFAULT_BIMANUAL_MERGE
 from bikc.robot import JOINTS
 
 log = logging.getLogger(__name__)
@@ -165,7 +164,7 @@ class AlohaTask:
     variant_colours: dict[str, list[float]] = {}  # geom -> rgba under the colour variant
     # keyposes.bimanual_merge: task resolves to this: "next" (an arm's keypose merged into the other arm's
     # later one heads for its next keypose) or "share" (bikc/keyposes/settings.py)
-    bimanual_merge: str = DEFAULT_BIMANUAL_MERGE
+    bimanual_merge: str = "next"  # bikc.keyposes.settings.DEFAULT_BIMANUAL_MERGE (not imported: an import cycle)
 
     def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
         self.cfg = cfg or TaskConfig()
