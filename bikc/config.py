@@ -66,8 +66,10 @@ class DataSection:
     episodes_per_shard: int = 10
     noise: float = 0.0  # std (m) of expert waypoint jitter
     # DART-style demonstrations: std (rad) of a smooth offset (correlation time dart_steps control steps)
-    # on the arm joint targets the expert's replay executes; the recorded actions stay the expert's own
-    dart: float = 0.0
+    # on the arm joint targets the expert's replay executes; the recorded actions stay the expert's own.
+    # "task": the task's own choice (its class attribute ``dart``: 0.01 on Insertion, 0 elsewhere),
+    # resolved when the run config is validated (the saved config.yaml holds the number).
+    dart: float | int | str = 0.0
     dart_steps: int = 10
     jpeg_quality: int = 90
     workers: int = 2
@@ -79,7 +81,12 @@ class DataSection:
             raise ValueError(f"data.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
         if not self.noise >= 0:
             raise ValueError(f"data.noise (waypoint jitter, m) must be >= 0, got {self.noise}")
-        if not self.dart >= 0 or self.dart_steps < 1:
+        if isinstance(self.dart, str):
+            if self.dart != "task":
+                raise ValueError(f"data.dart is a std in rad (>= 0) or 'task' (the task's choice), got {self.dart!r}")
+        else:
+            self.dart = float(self.dart)
+        if self.dart != "task" and not self.dart >= 0 or self.dart_steps < 1:
             raise ValueError(f"data.dart must be >= 0 (rad) and data.dart_steps >= 1, got {self.dart} / {self.dart_steps}")
 
 
@@ -446,6 +453,14 @@ def validate_component(registry: Registry, node: Any, where: str) -> dict[str, A
     return {"name": entry.name, **dataclasses.asdict(cfg)}
 
 
+def task_dart(task: str | None) -> float:
+    """The ``data.dart`` a task asks for (its class attribute ``dart``; 0 for a task without one).
+    The built-in components must be loaded (``validate`` does)."""
+    if not task:
+        return 0.0
+    return float(getattr(TASKS.get(task, where="task.name").cls, "dart", 0.0))
+
+
 def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     """Validate a whole config (after overrides); return it resolved, with defaults filled in."""
     from bikc.plugins import load_builtins
@@ -461,6 +476,8 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
         resolved = dataclasses.asdict(top)
         if resolved.get("keyposes") is not None:  # bimanual_merge: task -> the task's choice, saved resolved
             resolved["keyposes"] = resolve_task_choice(resolved["keyposes"], resolved["task"].get("name"))
+        if resolved["data"].get("dart") == "task":  # data.dart: task -> the task's std, saved resolved
+            resolved["data"]["dart"] = task_dart(resolved["task"].get("name"))
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)

@@ -21,6 +21,7 @@ data:
   episodes: 50           # the paper trains on 50 scripted demonstrations per task
   episodes_per_shard: 10
   noise: 0.0
+  dart: 0.0              # DART-style demonstrations (the state configs: task, 0.01 on Insertion); not measured with images
   workers: 2
 
 keyposes:              # paper Sec. IV-B; per-task presets: keyposes=@configs/keyposes/insertion.yaml

@@ -119,6 +119,23 @@ def test_cross_field_checks():
         load_config(MAIN, ["trajectory.keypose=none"])
 
 
+def test_data_dart_task_resolves_to_each_tasks_choice(tmp_path):
+    from bikc.pipeline import dataset_dir
+
+    state = REPO / "configs/state/bikc_plus.yaml"
+    assert load_config(state).data.dart == 0.0  # Transfer Cube records the clean demonstrations
+    insertion = load_config(state, ["task=insertion"])
+    assert insertion.data.dart == 0.01 and dataset_dir(insertion).name == "insertion_state_dart0.01x10"
+    assert load_config(state, ["task=insertion", "data.dart=0"]).data.dart == 0.0  # an int is a std too
+    assert load_config(REPO / "configs/small/bikc_plus.yaml", ["task=insertion"]).data.dart == 0.0
+    again = load_config(save_config(insertion, tmp_path / "run"))  # saved resolved: the number, not "task"
+    assert again.data.dart == 0.01
+    with pytest.raises(ConfigError, match="data.dart is a std in rad .* got 'tsak'"):
+        load_config(state, ["data.dart=tsak"])
+    with pytest.raises(ConfigError, match="data.dart must be >= 0"):
+        load_config(state, ["data.dart=-0.1"])
+
+
 def test_bad_files(tmp_path):
     with pytest.raises(ConfigError, match="config file not found"):
         load_config(tmp_path / "nope.yaml")

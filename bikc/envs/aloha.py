@@ -165,6 +165,8 @@ class AlohaTask:
     # keyposes.bimanual_merge: task resolves to this: "next" (an arm's keypose merged into the other arm's
     # later one heads for its next keypose) or "share" (bikc/keyposes/settings.py)
     bimanual_merge: str = "next"  # bikc.keyposes.settings.DEFAULT_BIMANUAL_MERGE (not imported: an import cycle)
+    # data.dart: task resolves to this: the std (rad) of the DART-style offset on the expert's replay
+    dart: float = 0.0
 
     def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
         self.cfg = cfg or TaskConfig()

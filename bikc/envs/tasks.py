@@ -129,6 +129,9 @@ class Insertion(AlohaTask):
     # grasp came first gets a later keypose (lift or the insertion pose) as its part of keypose 1 in some
     # demonstrations and its grasp in others; "share" keeps it the arm's own state at the grasp step.
     bimanual_merge = "share"
+    # DART-style demonstrations (data.dart: task): the expert's replay drifts by a smooth 0.01 rad offset
+    # and its recorded targets lead back; measured with the state BiKC+ on the tuning seeds, insert 53.3 -> 64.3%
+    dart = 0.01
     PEG_Z = 0.01
     SOCKET_Z = 0.022
     expert_plan = staticmethod(insertion_plan)

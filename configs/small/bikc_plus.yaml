@@ -8,6 +8,8 @@ base: ../state/bikc_plus.yaml
 task:
   cameras: [top]
   resolution: [72, 96]
+data:
+  dart: 0.0            # the clean recording (the state recipe's DART-style Insertion demos are not measured with images)
 keypose_predictor:
   encoder: {name: resnet18, width: 8, crop_ratio: 0.92, feature_dim: 64, use_state: true}
   use_object_state: false

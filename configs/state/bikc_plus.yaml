@@ -23,6 +23,9 @@ data:
   episodes: 50           # as in the paper
   episodes_per_shard: 10
   noise: 0.0
+  dart: task             # DART-style demonstrations, the task's choice: 0.01 rad on Insertion (the expert's replay
+                         # drifts by a smooth offset and its recorded targets lead back; insert 53.3 -> 64.3% on the
+                         # tuning seeds), 0 on Transfer (57.5 vs 61); the recorded actions stay the expert's own
   workers: 2
 
 keyposes:                # paper Sec. IV-B
