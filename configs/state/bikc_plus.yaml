@@ -25,7 +25,7 @@ data:
   noise: 0.0
   dart: task             # DART-style demonstrations, the task's choice: 0.01 rad on Insertion (the expert's replay
                          # drifts by a smooth offset and its recorded targets lead back; insert 53.3 -> 64.3% on the
-                         # tuning seeds), 0 on Transfer (57.5 vs 61); the recorded actions stay the expert's own
+                         # tuning seeds), 0 on Transfer (55.0 vs 66.7 over 3 seeds); the recorded actions stay the expert's own
   workers: 2
 
 keyposes:                # paper Sec. IV-B
