@@ -14,6 +14,7 @@ work starts. Overrides:
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -79,15 +80,15 @@ class DataSection:
             raise ValueError("data.episodes, data.episodes_per_shard and data.workers must be >= 1")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"data.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
-        if not self.noise >= 0:
-            raise ValueError(f"data.noise (waypoint jitter, m) must be >= 0, got {self.noise}")
+        if not (self.noise >= 0 and math.isfinite(self.noise)):
+            raise ValueError(f"data.noise (waypoint jitter, m) must be finite and >= 0, got {self.noise}")
         if isinstance(self.dart, str):
             if self.dart != "task":
                 raise ValueError(f"data.dart is a std in rad (>= 0) or 'task' (the task's choice), got {self.dart!r}")
         else:
             self.dart = float(self.dart)
-        if self.dart != "task" and not self.dart >= 0 or self.dart_steps < 1:
-            raise ValueError(f"data.dart must be >= 0 (rad) and data.dart_steps >= 1, got {self.dart} / {self.dart_steps}")
+        if self.dart != "task" and not (self.dart >= 0 and math.isfinite(self.dart)) or self.dart_steps < 1:
+            raise ValueError(f"data.dart must be finite and >= 0 (rad) and data.dart_steps >= 1, got {self.dart} / {self.dart_steps}")
 
 
 @dataclass

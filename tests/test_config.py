@@ -132,8 +132,11 @@ def test_data_dart_task_resolves_to_each_tasks_choice(tmp_path):
     assert again.data.dart == 0.01
     with pytest.raises(ConfigError, match="data.dart is a std in rad .* got 'tsak'"):
         load_config(state, ["data.dart=tsak"])
-    with pytest.raises(ConfigError, match="data.dart must be >= 0"):
-        load_config(state, ["data.dart=-0.1"])
+    for bad in ("-0.1", ".inf", ".nan"):
+        with pytest.raises(ConfigError, match="data.dart must be finite and >= 0"):
+            load_config(state, [f"data.dart={bad}"])
+    with pytest.raises(ConfigError, match="data.noise .* must be finite"):
+        load_config(state, ["data.noise=.inf"])
 
 
 def test_bad_files(tmp_path):

@@ -24,6 +24,14 @@ def test_bad_camera_and_resolution(tmp_path):
     assert out.returncode == 2 and "HEIGHTxWIDTH" in out.stderr
 
 
+def test_non_finite_or_negative_noise_is_refused(tmp_path):
+    for flag, value in (("--dart", "inf"), ("--dart", "-0.01"), ("--noise", "nan")):
+        out = record("--task", "insertion", flag, value, "--out", str(tmp_path / "x"))
+        assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+        assert "must be finite and >= 0" in out.stderr
+    assert not (tmp_path / "x").exists()
+
+
 def test_records_and_refuses_a_non_empty_folder(tmp_path):
     dest = tmp_path / "d"
     out = record("--task", "insertion", "--episodes", "1", "--cameras", "none", "--out", str(dest))

@@ -61,8 +61,8 @@ def main() -> int:
 
     if args.episodes < 1 or args.episodes_per_shard < 1 or args.workers < 1:
         raise ConfigError("--episodes, --episodes-per-shard and --workers must be >= 1")
-    if not args.dart >= 0 or args.dart_steps < 1:
-        raise ConfigError(f"--dart must be >= 0 (rad) and --dart-steps >= 1, got {args.dart} / {args.dart_steps}")
+    if not (0 <= args.dart < float("inf")) or not (0 <= args.noise < float("inf")) or args.dart_steps < 1:
+        raise ConfigError(f"--dart and --noise must be finite and >= 0, --dart-steps >= 1; got {args.dart} / {args.noise} / {args.dart_steps}")
     task = {"name": args.task, "cameras": args.cameras, "resolution": args.resolution, "render_quality": args.render_quality}
     TASKS.validate(task, where="--task")  # fail on a bad name or camera before spawning anything
     spec = RecordSpec(task=task, episodes=args.episodes, episodes_per_shard=args.episodes_per_shard,
