@@ -37,6 +37,7 @@ from bikc.registry import (
     TASKS,
     Registry,
     did_you_mean,
+    task_default,
     validate_dataclass,
 )
 
@@ -82,12 +83,12 @@ class DataSection:
             raise ValueError(f"data.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
         if not (self.noise >= 0 and math.isfinite(self.noise)):
             raise ValueError(f"data.noise (waypoint jitter, m) must be finite and >= 0, got {self.noise}")
-        if isinstance(self.dart, str):
-            if self.dart != "task":
-                raise ValueError(f"data.dart is a std in rad (>= 0) or 'task' (the task's choice), got {self.dart!r}")
-        else:
+        if isinstance(self.dart, str) and self.dart != "task":
+            raise ValueError(f"data.dart is a std in rad (>= 0) or 'task' (the task's choice), got {self.dart!r}")
+        if not isinstance(self.dart, str):
             self.dart = float(self.dart)
-        if self.dart != "task" and not (self.dart >= 0 and math.isfinite(self.dart)) or self.dart_steps < 1:
+        bad_std = not isinstance(self.dart, str) and not (self.dart >= 0 and math.isfinite(self.dart))
+        if bad_std or self.dart_steps < 1:
             raise ValueError(f"data.dart must be finite and >= 0 (rad) and data.dart_steps >= 1, got {self.dart} / {self.dart_steps}")
 
 
@@ -454,14 +455,6 @@ def validate_component(registry: Registry, node: Any, where: str) -> dict[str, A
     return {"name": entry.name, **dataclasses.asdict(cfg)}
 
 
-def task_dart(task: str | None) -> float:
-    """The ``data.dart`` a task asks for (its class attribute ``dart``; 0 for a task without one).
-    The built-in components must be loaded (``validate`` does)."""
-    if not task:
-        return 0.0
-    return float(getattr(TASKS.get(task, where="task.name").cls, "dart", 0.0))
-
-
 def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     """Validate a whole config (after overrides); return it resolved, with defaults filled in."""
     from bikc.plugins import load_builtins
@@ -478,7 +471,7 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
         if resolved.get("keyposes") is not None:  # bimanual_merge: task -> the task's choice, saved resolved
             resolved["keyposes"] = resolve_task_choice(resolved["keyposes"], resolved["task"].get("name"))
         if resolved["data"].get("dart") == "task":  # data.dart: task -> the task's std, saved resolved
-            resolved["data"]["dart"] = task_dart(resolved["task"].get("name"))
+            resolved["data"]["dart"] = float(task_default(resolved["task"].get("name"), "dart", 0.0))
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)

@@ -275,6 +275,16 @@ KEYPOSE_RULES = Registry("keypose rule")
 MERGE_STRATEGIES = Registry("merge strategy")
 TASKS = Registry("task")
 
+
+
+def task_default(task: str | None, attribute: str, default: Any) -> Any:
+    """A registered task class's own choice for a ``<setting>: task`` config value (its class attribute
+    ``attribute``), or ``default`` for no task or a task that names none. The built-ins must be loaded."""
+    if not task:
+        return default
+    return getattr(TASKS.get(task, where="task.name").cls, attribute, default)
+
+
 REGISTRIES: dict[str, Registry] = {
     "encoders": ENCODERS,
     "networks": NETWORKS,

@@ -68,13 +68,11 @@ class KeyposeSection:
 
 def task_bimanual_merge(task: str | None) -> str:
     """The ``bimanual_merge`` a task asks for (its class attribute; "next" for a task without one)."""
-    if not task:
-        return DEFAULT_BIMANUAL_MERGE
     from bikc.plugins import load_builtins
-    from bikc.registry import TASKS
+    from bikc.registry import task_default
 
     load_builtins()
-    return str(getattr(TASKS.get(task, where="task.name").cls, "bimanual_merge", DEFAULT_BIMANUAL_MERGE))
+    return str(task_default(task, "bimanual_merge", DEFAULT_BIMANUAL_MERGE))
 
 
 def resolve_task_choice(node: dict[str, Any], task: str | None) -> dict[str, Any]:
