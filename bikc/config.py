@@ -238,7 +238,7 @@ class EvaluateSection:
     # "never": the next keypose is predicted only when the current one is reached (the paper); "chunk":
     # it is drawn again before every new chunk while not reached (beyond the paper).
     repredict: Literal["never", "chunk"] = "never"
-    execution: Literal["chunk", "temporal_ensemble"] = "chunk"  # flat policies: chunks or ACT's ensemble
+    execution: Literal["chunk", "temporal_ensemble"] = "chunk"  # chunks of n_action_steps, or ACT's ensemble (a chunk every step; BiKC+: since the last switch)
     ensemble_m: float = 0.01  # temporal ensembling weight exp(-m i) (ACT)
     videos: int = 2  # MP4s (and TensorBoard GIFs) of the first rollouts
     video_resolution: list[int] = field(default_factory=lambda: [240, 320])

@@ -245,3 +245,21 @@ def test_temporal_ensemble_weights_older_predictions_more():
     preds = np.array([300.0 + 0, 200.0 + 1, 100.0 + 2])  # oldest first
     assert out[2] == pytest.approx((w * preds).sum() / w.sum())
     assert gen.calls == [1, 1, 1]
+
+
+def test_hierarchical_temporal_ensemble_averages_the_chunks_since_the_last_switch():
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=1, execution="temporal_ensemble", ensemble_m=0.5)
+    far = np.full((1, 14), -5.0)
+    a0 = pol.act(obs(np.zeros((1, 14)), 0))[0, 0]
+    a1 = pol.act(obs(far, 1))[0, 0]
+    assert a0 == pytest.approx(100 + 1.0)  # one chunk so far, conditioned on keypose 1
+    w = np.exp(-0.5 * np.arange(2))
+    assert a1 == pytest.approx((w * np.array([200 + 1.0, 100 + 1.0])).sum() / w.sum())  # oldest first
+    assert gen.calls == [1, 1]  # a chunk at every step
+    q = np.zeros((1, 14))
+    q[0, 7:] = 1.0  # the right arm reaches keypose 1: switch
+    a2 = pol.act(obs(q, 2))[0, 0]
+    assert a2 == pytest.approx(100 + 2.0)  # the chunks towards keypose 1 are not averaged in
+    assert pred.calls == [1, 1] and gen.calls == [1, 1, 1]
+    with pytest.raises(ValueError, match="execution must be one of"):
+        hierarchical([0, 0, 0, 0], n=1, execution="ensemble")

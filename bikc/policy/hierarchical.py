@@ -19,8 +19,11 @@ t_{j+1}, ends by holding it. A new chunk conditioned on the new keypose is gener
 
 Beyond the paper, ``repredict: chunk`` draws (k_nxt, m_nxt) again from the current observation and k_cur
 before every new chunk while k_nxt is not reached, so one bad draw of the predictor does not persist
-for the rest of the episode (the paper predicts only at switches: ``repredict: never``). Every env keeps
-its own keyposes and queue.
+for the rest of the episode (the paper predicts only at switches: ``repredict: never``). Also beyond the
+paper, ``execution: temporal_ensemble`` generates a chunk at every step and executes the weighted mean of
+every chunk's action for the current step (ACT's temporal ensembling, weights exp(-m i), i = 0 the
+oldest), over the chunks generated since the last switch only: each one-step draw carries its own noise,
+and the mean of up to H_a draws is smoother. Every env keeps its own keyposes and queue.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ REACH_ON = typing.get_args(typing.get_type_hints(_EV)["reach_on"])
 COORDINATION_NORMS = typing.get_args(typing.get_type_hints(_EV)["coordination_norm"])
 REPREDICT = typing.get_args(typing.get_type_hints(_EV)["repredict"])
 REACH_JOINTS = typing.get_args(typing.get_type_hints(_EV)["reach_joints"])
+EXECUTIONS = typing.get_args(typing.get_type_hints(_EV)["execution"])
 
 
 class HierarchicalPolicy(PolicyBase):
@@ -56,6 +60,8 @@ class HierarchicalPolicy(PolicyBase):
         coordination_norm: str = _EV.coordination_norm,  # "per_arm" (authors' code) or "joint" (paper's text)
         repredict: str = _EV.repredict,  # "never" (paper) or "chunk": redraw the keypose before every new chunk
         reach_joints: str = _EV.reach_joints,  # "all": 7 values per arm; "arm": without the gripper
+        execution: str = _EV.execution,  # "chunk" (the paper) or "temporal_ensemble" (a chunk every step, averaged)
+        ensemble_m: float = _EV.ensemble_m,  # temporal ensembling weight exp(-m i) (ACT: 0.01)
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
@@ -68,10 +74,12 @@ class HierarchicalPolicy(PolicyBase):
         self.in_pred, self.in_gen = ModelInputs.of(predictor), ModelInputs.of(generator)
         self.n_action_steps, self.eps, self.mode_threshold, self.seed = int(n_action_steps), float(eps), float(mode_threshold), int(seed)
         for name, value, allowed in (("reach_on", reach_on, REACH_ON), ("coordination_norm", coordination_norm, COORDINATION_NORMS),
-                                     ("repredict", repredict, REPREDICT), ("reach_joints", reach_joints, REACH_JOINTS)):
+                                     ("repredict", repredict, REPREDICT), ("reach_joints", reach_joints, REACH_JOINTS),
+                                     ("execution", execution, EXECUTIONS)):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {list(allowed)}, got '{value}'")
         self.reach_on, self.coordination_norm, self.repredict, self.reach_joints = reach_on, coordination_norm, repredict, reach_joints
+        self.execution, self.ensemble_m = execution, float(ensemble_m)
         if not 1 <= self.n_action_steps <= generator.horizon:
             raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
         self.history = history_for(predictor, generator)
@@ -85,6 +93,7 @@ class HierarchicalPolicy(PolicyBase):
         self.m_nxt = np.zeros(n, dtype=bool)
         self.last_action = np.zeros((n, JOINTS), dtype=np.float32)
         self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
+        self.past: list[deque[tuple[int, np.ndarray]]] = [deque(maxlen=self.generator.horizon) for _ in range(n)]
         self.started = np.zeros(n, dtype=bool)
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
         self.rng = torch.Generator(device=self.device).manual_seed(self.seed)
@@ -107,13 +116,19 @@ class HierarchicalPolicy(PolicyBase):
             else:
                 self.events[i].append(event)
 
-    def _generate(self, rows: np.ndarray) -> None:
+    def _generate(self, rows: np.ndarray, t: np.ndarray) -> None:
         batch = self.history.batch(rows, self.in_gen, self.device)
         batch["keypose_next"] = torch.as_tensor(self.k_nxt[rows], device=self.device)
         chunks = self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()
         for i, chunk in zip(rows, chunks, strict=True):
             self.queues[i].clear()
-            self.queues[i].extend(chunk[: self.n_action_steps])
+            if self.execution == "temporal_ensemble":  # one action: the mean of every chunk's one for step t
+                self.past[i].append((int(t[i]), chunk))
+                preds = [c[t[i] - t0] for t0, c in self.past[i] if 0 <= t[i] - t0 < len(c)]  # oldest first
+                w = np.exp(-self.ensemble_m * np.arange(len(preds)))
+                self.queues[i].append((w[:, None] * np.stack(preds)).sum(0) / w.sum())
+            else:
+                self.queues[i].extend(chunk[: self.n_action_steps])
 
     # -- one control step -------------------------------------------------------------------------
     def act(self, obs: dict[str, Any]) -> np.ndarray:
@@ -130,6 +145,8 @@ class HierarchicalPolicy(PolicyBase):
             self.events[i][-1]["reached_at"] = int(t[i])
         self.k_cur[reached] = self.k_nxt[reached]
         switch = np.flatnonzero(new | reached)
+        for i in switch:  # chunks generated towards the keypose just reached are not averaged in
+            self.past[i].clear()
         if switch.size:
             self._predict_keyposes(switch, t)
         empty = np.array([not q for q in self.queues], dtype=bool)
@@ -140,7 +157,7 @@ class HierarchicalPolicy(PolicyBase):
         self.started |= active
         gen = np.flatnonzero(active & (empty | new | reached))
         if gen.size:
-            self._generate(gen)
+            self._generate(gen, t)
         out = self._pop(active)
         self.last_action[active] = out[active]
         return out
