@@ -9,7 +9,8 @@
 # 95% interval, latency, duration, wall minutes; a "mean of 3 seeds" row for BiKC+ and CP) to
 # runs/<task>/comparison_<run-name>.md. After the paper's settings, labelled variants of the BiKC+ and
 # CP runs are evaluated with tools/eval.py (VARIANTS=0 skips them): deterministic sampling, BiKC+
-# re-predicting its keypose every chunk, and BiKC+ over eps 0.02 .. 0.3 (seed 0). A rerun skips what
+# re-predicting its keypose every chunk, BiKC+ with temporal ensembling of its chunks, and BiKC+ over
+# eps 0.02 .. 0.3 (seed 0). A rerun skips what
 # is done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -50,6 +51,7 @@ for task in $TASKS; do
       if [ -d "$kp_run" ]; then
         variant "$kp_run" "bikc_plus, deterministic sampling" --sampling sample_temperature=0 --keypose-sampling sample_temperature=0
         variant "$kp_run" "bikc_plus, re-predict every chunk" evaluate.repredict=chunk
+        variant "$kp_run" "bikc_plus, temporal ensembling" evaluate.execution=temporal_ensemble
       fi
     done
     kp_run=runs/$task/bikc_plus/${NAME}_s0
