@@ -23,7 +23,8 @@ for the rest of the episode (the paper predicts only at switches: ``repredict: n
 paper, ``execution: temporal_ensemble`` generates a chunk at every step and executes the weighted mean of
 every chunk's action for the current step (ACT's temporal ensembling, weights exp(-m i), i = 0 the
 oldest), over the chunks generated since the last switch only: each one-step draw carries its own noise,
-and the mean of up to H_a draws is smoother. Every env keeps its own keyposes and queue.
+and the mean of up to H_a draws is smoother (with ``repredict: chunk`` the keypose is then redrawn at every
+step, since every step starts a chunk). Every env keeps its own keyposes and queue.
 """
 
 from __future__ import annotations
