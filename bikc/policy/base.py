@@ -92,6 +92,14 @@ class PolicyBase:
         return list(self._calls_ms), self._env_s.copy()
 
 
+def ensemble_action(past, t: int, m: float) -> np.ndarray:
+    """ACT's temporal ensemble at step ``t``: the exp(-m i)-weighted mean (i = 0 the oldest) of what every
+    chunk in ``past`` ((start step, chunk) pairs, oldest first) gives for step ``t``."""
+    preds = [c[t - t0] for t0, c in past if 0 <= t - t0 < len(c)]
+    w = np.exp(-m * np.arange(len(preds)))
+    return (w[:, None] * np.stack(preds)).sum(0) / w.sum()
+
+
 def one_env_batch(qpos: np.ndarray, t: int, object_state: np.ndarray | None = None,
                   images: dict[str, np.ndarray] | None = None, seed: int = -1) -> dict[str, Any]:
     """The batch a policy's ``act`` takes for one env at step ``t`` (as bikc's runner stacks it), from

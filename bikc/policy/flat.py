@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
+from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, ensemble_action, history_for
 from bikc.robot import JOINTS
 
 
@@ -71,7 +71,5 @@ class TemporalEnsemblePolicy(ChunkPolicy):
         t = np.asarray(obs["t"])
         for i, chunk in zip(rows, self._chunks(rows), strict=True):
             self.past[i].append((int(t[i]), chunk))
-            preds = [c[t[i] - t0] for t0, c in self.past[i] if 0 <= t[i] - t0 < len(c)]  # oldest first
-            w = np.exp(-self.m * np.arange(len(preds)))
-            out[i] = (w[:, None] * np.stack(preds)).sum(0) / w.sum()
+            out[i] = ensemble_action(self.past[i], int(t[i]), self.m)
         return out

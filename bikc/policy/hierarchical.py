@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from bikc.config import EvaluateSection, TrajectorySection
-from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, history_for
+from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, ensemble_action, history_for
 from bikc.reach import keypose_reached  # noqa: F401  - re-exported
 from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
@@ -125,9 +125,7 @@ class HierarchicalPolicy(PolicyBase):
             self.queues[i].clear()
             if self.execution == "temporal_ensemble":  # one action: the mean of every chunk's one for step t
                 self.past[i].append((int(t[i]), chunk))
-                preds = [c[t[i] - t0] for t0, c in self.past[i] if 0 <= t[i] - t0 < len(c)]  # oldest first
-                w = np.exp(-self.ensemble_m * np.arange(len(preds)))
-                self.queues[i].append((w[:, None] * np.stack(preds)).sum(0) / w.sum())
+                self.queues[i].append(ensemble_action(self.past[i], int(t[i]), self.ensemble_m))
             else:
                 self.queues[i].extend(chunk[: self.n_action_steps])
 
