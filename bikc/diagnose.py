@@ -26,7 +26,7 @@ from bikc.data.datamodule import DataSpec, EpisodeSamples, substage_index
 from bikc.data.shards import Episode
 from bikc.policy.base import ModelInputs
 from bikc.reach import keypose_reached
-from bikc.robot import ARM
+from bikc.robot import ARM, ARM_JOINT_IDX
 
 
 def _spec_for(module: torch.nn.Module, mode: str, folder: str, labels: str | None) -> DataSpec:
@@ -133,8 +133,9 @@ def _keypose_errors(pred: np.ndarray, target: np.ndarray, modes: np.ndarray, eps
 
 def trajectory_diagnostics(generator, episodes: Sequence[Episode], labels: dict | None, folder: str, labels_name: str | None,
                            draws: int = 4, stride: int = 4, seed: int = 0) -> dict[str, Any]:
-    """Action error of random and deterministic chunks and the spread of random chunks (per joint, rad or
-    normalized gripper units), over ``episodes``."""
+    """Action error of random and deterministic chunks, the spread of random chunks (per joint, rad or
+    normalized gripper units) and their roughness (mean |a_(i+1) - a_i| over the arm joints within a chunk,
+    rad, beside the demonstrated chunks' own), over ``episodes``."""
     use_kp = bool(getattr(generator, "use_keypose", False))
     spec = _spec_for(generator, "trajectory", folder, labels_name if use_kp else None)
     samples = _samples(episodes, spec, labels if use_kp else None, stride)
@@ -152,12 +153,27 @@ def trajectory_diagnostics(generator, episodes: Sequence[Episode], labels: dict 
     out: dict[str, Any] = {"samples": int(len(target_a)), "draws": draws}
     out["random"] = {"action_mse": float(((rand_a - target_a[:, None]) ** 2).mean()),
                      "first_action_abs": float(np.abs(rand_a[:, :, 0] - target_a[:, None, 0]).mean()),
-                     "spread_std": float(rand_a.std(axis=1).mean())}
+                     "spread_std": float(rand_a.std(axis=1).mean()),
+                     "step_abs": _step_abs(rand_a)}
+    out["demonstrated_step_abs"] = _step_abs(target_a)
     if det:
         det_a = np.concatenate(det)
         out["deterministic"] = {"action_mse": float(((det_a - target_a) ** 2).mean()),
                                 "first_action_abs": float(np.abs(det_a[:, 0] - target_a[:, 0]).mean())}
     return out
+
+
+def _step_abs(chunks: np.ndarray) -> float:
+    """Mean |a_(i+1) - a_i| over the arm joints (grippers left out) along the horizon axis (-2)."""
+    return float(np.abs(np.diff(chunks[..., ARM_JOINT_IDX], axis=-2)).mean())
+
+
+def action_step(episodes: Sequence[Episode]) -> float | None:
+    """The demonstrations' mean |a_t - a_(t-1)| over the arm joints, rad per control step: what a rollout's
+    ``action_step_rad`` in results.json compares with."""
+    steps = [np.abs(np.diff(ep.arrays["action"][:, ARM_JOINT_IDX].astype(np.float64), axis=0)).mean() for ep in episodes
+             if len(ep.arrays["action"]) > 1]
+    return float(np.mean(steps)) if steps else None
 
 
 def label_replay(episodes: Sequence[Episode], labels: dict, eps: float, early: int = 5) -> dict[str, Any]:

@@ -212,12 +212,16 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     ev = json.loads((tmp_path / "ev" / "results.json").read_text())
     assert ev["aggregate"]["rollouts"] == 1 and "| bikc_plus [tuning seeds] |" in out.stdout
     assert 900_000_000 <= ev["episodes"][0]["seed"] < 1_000_000_000 and ev["evaluate"]["repredict"] == "chunk"
+    assert ev["episodes"][0]["action_step_rad"] > 0 and ev["aggregate"]["action_step_rad"]["mean"] > 0
     out = fit("--run", str(run), "--draws", "2", "--stride", "50", tool="diagnose.py")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "keypose predictor (left / right arm" in out.stdout and "trajectory generator" in out.stdout
     diag = json.loads((run / "diagnose.json").read_text())
     assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2
     assert diag["trajectory"]["random"]["spread_std"] > 0 and "deterministic" in diag["trajectory"]
+    # roughness of one draw and of the demonstrations, and the demonstrations' executed action step
+    assert diag["trajectory"]["random"]["step_abs"] > 0 and diag["trajectory"]["demonstrated_step_abs"] > 0
+    assert 0 < diag["demonstration_action_step_rad"] < 0.1 and "roughness: |a_(i+1) - a_i|" in out.stdout
     by = diag["keypose_predictor"]["by_keypose"]  # the errors split by target keypose add up to all samples
     assert min(map(int, by)) >= 1 and sum(row["samples"] for row in by.values()) == diag["keypose_predictor"]["samples"]
     assert "next keypose 1 (" in out.stdout

@@ -47,6 +47,28 @@ def test_a_policy_that_does_nothing_reaches_no_stage():
     assert s["duration_s"] is None
 
 
+class ShakePolicy(HoldPolicy):
+    """Holds the start pose, with the arm joints 0.02 rad above and below it on alternate steps."""
+
+    def act(self, obs):
+        if not hasattr(self, "start"):
+            self.start, self.sign = obs["qpos"].copy(), 1.0
+        self.sign = -self.sign
+        out = self.start.copy()
+        out[:, [i for i in range(14) if i % 7 != 6]] += 0.02 * self.sign
+        out[:, [6, 13]] += 0.3 * self.sign  # the grippers' swings are left out of the figure
+        return out
+
+
+def test_action_step_measures_how_much_the_executed_arm_actions_change_per_step():
+    spec = RolloutSpec(task={**TASK, "cameras": []}, seeds=[1_000_000_005, 1_000_000_006], workers=1, batch_size=2, max_steps=20)
+    out = evaluate(ShakePolicy(), spec)
+    assert [e["action_step_rad"] for e in out["episodes"]] == pytest.approx([0.04, 0.04])
+    assert out["summary"]["action_step_rad"] == pytest.approx(0.04)
+    held = evaluate(HoldPolicy(), spec)
+    assert 0 <= held["summary"]["action_step_rad"] < 0.01  # holding the observed joints: the arms barely move
+
+
 def test_bad_chunk_shape_is_reported():
     spec = RolloutSpec(task={**TASK, "cameras": []}, seeds=[1_000_000_000], max_steps=5)
     with pytest.raises(ValueError, match=r"must return \(B=1, 14\)"):

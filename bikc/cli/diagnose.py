@@ -44,7 +44,7 @@ def main() -> int:
     from bikc.data.datamodule import episode_keys, split_keys
     from bikc.data.shards import read_episodes
     from bikc.data.sidecar import read_sidecar
-    from bikc.diagnose import keypose_diagnostics, label_replay, trajectory_diagnostics
+    from bikc.diagnose import action_step, keypose_diagnostics, label_replay, trajectory_diagnostics
     from bikc.errors import BikcError
     from bikc.pipeline import dataset_dir, labels_name
     from bikc.plugins import load_plugins
@@ -111,8 +111,15 @@ def main() -> int:
         print("trajectory generator (against the demonstrated chunks):")
         print(f"  random chunks         action MSE {r['action_mse']:.5f}   |first action error| {r['first_action_abs']:.4f}"
               f"   spread (std) {r['spread_std']:.4f}")
+        print(f"  roughness: |a_(i+1) - a_i| within a random chunk {r['step_abs']:.4f} rad, within the demonstrated "
+              f"chunks {td['demonstrated_step_abs']:.4f}")
         if d:
             print(f"  deterministic chunk   action MSE {d['action_mse']:.5f}   |first action error| {d['first_action_abs']:.4f}")
+    demo_step = action_step(held_out)
+    report["demonstration_action_step_rad"] = demo_step
+    if demo_step is not None:
+        print(f"the demonstrations' executed arm actions change by {demo_step:.4f} rad a step (compare action_step_rad "
+              "in an evaluation's results.json)")
     if labels is not None:
         eps_all = read_episodes(folder)
         lr = label_replay(list(eps_all), labels, eps, early=args.early)

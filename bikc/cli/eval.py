@@ -74,7 +74,9 @@ def main() -> int:
     atomic_write_text(out / "results.md", f"# {label} on {cfg.task.name}\n\n" + table + "\n" + TABLE_NOTE)
     print(table, end="")
     print(f"results: {out / 'results.json'}")
-    print(json.dumps({"overall": results["aggregate"]["overall"]["mean"], "latency_ms": results["aggregate"]["latency_ms"]["mean"]}))
+    agg = results["aggregate"]
+    print(json.dumps({"overall": agg["overall"]["mean"], "latency_ms": agg["latency_ms"]["mean"],
+                      "action_step_rad": agg.get("action_step_rad", {}).get("mean")}))
     return 0
 
 cli = console_script(main)

@@ -16,8 +16,9 @@ the keyposes a hierarchical policy predicted).
 
 Seeds are split over worker processes started with the spawn method; each builds its own env and GL
 context and runs its seeds in batches. The result has per-stage success (conditional and cumulative),
-episode durations (steps, seconds of sim time, wall seconds), policy latency, and optional MP4 videos of
-the first rollouts.
+episode durations (steps, seconds of sim time, wall seconds), policy latency, how much the executed arm
+actions change from one step to the next (``action_step_rad``: a rough, shaking policy shows here before
+it shows in the success rate), and optional MP4 videos of the first rollouts.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from bikc.envs.aloha import FPS, first_sustained
-from bikc.robot import JOINTS
+from bikc.robot import ARM_JOINT_IDX, JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +61,11 @@ class RolloutSpec:
     # Run first in every worker, before the policy is unpickled and the envs are built: spawned processes
     # start with empty registries (e.g. bikc.plugins.PluginSet(dirs, modules), or bikc.plugins.load_builtins).
     setup: Callable[[], Any] | None = None
+
+
+def _mean_or_none(values: Sequence[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return float(np.mean(vals)) if vals else None
 
 
 def _stack_obs(obs_list: list[dict[str, Any]], t: np.ndarray, seeds: np.ndarray) -> dict[str, Any]:
@@ -104,6 +110,9 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     call_ms: list[float] = []
     env_infer_s = np.zeros(n)
     unstable = np.zeros(n, dtype=bool)
+    prev_action = np.full((n, JOINTS), np.nan)
+    step_sum = np.zeros(n)  # sum over executed steps of the mean |a_t - a_(t-1)| over the arm joints
+    step_count = np.zeros(n, dtype=np.int64)
     seeds_arr = np.asarray(seeds)
     logs_itself = hasattr(policy, "inference_log")
 
@@ -136,6 +145,10 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                 ended_at[i] = t[i]
                 wall[i] = time.time() - start
                 continue
+            if not np.isnan(prev_action[i, 0]):
+                step_sum[i] += float(np.abs(action[i] - prev_action[i])[ARM_JOINT_IDX].mean())
+                step_count[i] += 1
+            prev_action[i] = action[i]
             t[i] += 1
             flags[i].append(obs[i]["stages"])
             capture(i)
@@ -167,6 +180,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                 "duration_seconds": sim_seconds + float(env_infer_s[i]),
                 "wall_seconds": float(wall[i]),
                 "physics_error": bool(unstable[i]),
+                # mean |a_t - a_(t-1)| over the 12 arm joints (grippers left out), rad per control step
+                "action_step_rad": float(step_sum[i] / step_count[i]) if step_count[i] else None,
             }
         )
         if hasattr(policy, "episode_info"):
@@ -262,6 +277,7 @@ def evaluate(policy: Policy, spec: RolloutSpec, advance: Callable[[int], Any] | 
             # task duration of the successful episodes: control time plus inference time
             "duration_s": float(np.mean([e["duration_seconds"] for e in ok])) if ok else None,
             "latency_p50_ms": float(np.median(latencies)) if latencies else None,
+            "action_step_rad": _mean_or_none([e.get("action_step_rad") for e in episodes]),
             "wall_seconds": time.time() - start,
         }
     )
