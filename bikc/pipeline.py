@@ -463,6 +463,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 # -- skipping and invalidation -------------------------------------------------------------------
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"))
+_LATER_NETWORK_KEYS = (("smooth_basis", 0),)  # network settings added later, in either model's section
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:
@@ -486,6 +487,11 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
     for head, key, default in _LATER_KEYS:  # settings added later: at their default, the keys of older runs stay
         if isinstance(parts.get(head), dict) and parts[head].get(key, default) == default:
             parts[head].pop(key, None)
+    for head in ("keypose_predictor", "trajectory"):
+        network = parts.get(head, {}).get("network") if isinstance(parts.get(head), dict) else None
+        for key, default in _LATER_NETWORK_KEYS if isinstance(network, dict) else ():
+            if network.get(key, default) == default:
+                network.pop(key, None)
     parts["data"] = str(dataset_dir(cfg))
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

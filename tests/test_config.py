@@ -201,3 +201,20 @@ def test_shipped_method_files_are_short():
                 continue
             lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
             assert lines[0] == "base: bikc_plus.yaml" and len(lines) <= 20, (path, len(lines))
+
+
+def test_a_network_setting_added_later_keeps_older_runs_keys_at_its_default():
+    """Older runs' config.yaml lack ``smooth_basis``: at its default (0) the training stages' keys stay,
+    so their checkpoints are not retrained; set to anything else, the stage is redone."""
+    from bikc.pipeline import stage_key
+
+    base = load_config("configs/state/bikc_plus.yaml")
+    old = OmegaConf.to_container(base, resolve=True)
+    for section in ("keypose_predictor", "trajectory"):
+        old[section]["network"].pop("smooth_basis")
+    old = OmegaConf.create(old)
+    for stage in ("fit_keypose", "fit_trajectory"):
+        assert stage_key(base, stage) == stage_key(old, stage)
+    smooth = load_config("configs/state/bikc_plus.yaml", ["trajectory.network.smooth_basis=4"])
+    assert stage_key(smooth, "fit_trajectory") != stage_key(base, "fit_trajectory")
+    assert stage_key(smooth, "fit_keypose") == stage_key(base, "fit_keypose")

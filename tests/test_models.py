@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import bikc.builtins  # noqa: F401
+from bikc.errors import ConfigError
 from bikc.models.common import build_head
 from bikc.models.encoders.base import ObsSpec
 from bikc.models.heads.consistency import ConsistencyConfig, ConsistencyHead, curriculum_steps, karras_sigmas
@@ -95,6 +96,29 @@ def test_mlp_variants_condition_on_the_step_and_the_condition(variant):
         net.kp_skip.weight.data.zero_()
         net.kp_skip.bias.data.zero_()
         assert not torch.allclose(body, net(x, t, c2) - net(x, t, c))
+
+
+def test_mlp_smooth_basis_low_passes_the_network_output_but_not_the_gain_path():
+    from bikc.models.networks.mlp import cosine_projection
+
+    proj = cosine_projection(16, 4)
+    assert torch.allclose(proj @ proj, proj, atol=1e-5) and torch.allclose(proj, proj.T)
+    assert torch.allclose(proj @ torch.ones(16), torch.ones(16), atol=1e-5)  # a held keypose passes unchanged
+    assert torch.allclose(cosine_projection(16, 16), torch.eye(16), atol=1e-5)
+    torch.manual_seed(0)
+    net = NETWORKS.build({"name": "mlp", "hidden_dims": [16, 16], "input_gain": True, "smooth_basis": 4}, sample_shape=(16, 14),
+                         cond_dim=20)
+    for p in net.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    x, t, c = torch.randn(2, 16, 14), torch.rand(2) * 10, torch.randn(2, 20)
+    gain = net.gain(net.step_embed(t)).view(2, 1, 1)
+    body = net(x, t, c) - gain * x  # the network's own part lies in the span of 4 cosines per dimension
+    assert body.abs().mean() > 0.01
+    assert torch.allclose(torch.einsum("ts,bsd->btd", proj, body), body, atol=1e-4)
+    rough = net(x, t, c) - torch.einsum("ts,bsd->btd", proj, net(x, t, c))
+    assert rough.abs().mean() > 0.01  # ...while x_t still reaches the output at full resolution
+    with pytest.raises(ConfigError, match="smooth_basis"):
+        NETWORKS.build({"name": "mlp", "smooth_basis": -1}, sample_shape=(16, 14), cond_dim=20)
 
 
 @pytest.mark.parametrize("name", ENCODERS.names())

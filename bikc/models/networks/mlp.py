@@ -24,10 +24,19 @@ levels (measured on the state configs: see the README's "Results on this machine
 embedding. A sub-stage's chunk ends by holding the keypose (the training chunks are padded with it), and
 a linear path lets the network reproduce a keypose it has not seen among the 50 demonstrations, where an
 MLP that sees the keypose only among its inputs interpolates between the training ones.
+
+``smooth_basis: K`` (K >= 1; 0 = off) projects the network's own output onto the K lowest-frequency
+cosine (DCT-II) components along the horizon, per action dimension, before the ``input_gain`` term is
+added. The paper's 1-D UNet makes neighbouring actions of a chunk share most of their computation; an
+MLP computes each of the H x D outputs separately, so whatever a one-step draw gets wrong, it gets wrong
+independently at every step of the chunk (measured on Transfer rollouts: consecutive actions of one draw
+differ by 0.023 rad, the demonstrations' by 0.008). The gain path stays unprojected, so the
+parameterization can still pass x_t through at low noise levels.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -47,6 +56,7 @@ class MLPConfig:
     input_gain: bool = False
     input_gate: bool = False
     keypose_skip: bool = False
+    smooth_basis: int = 0
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:
@@ -56,9 +66,19 @@ class MLPConfig:
                              f"{self.step_embed_dim}")
         if self.activation not in _ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got '{self.activation}'")
+        if self.smooth_basis < 0:
+            raise ValueError(f"smooth_basis must be 0 (off) or a number of cosine components >= 1, got {self.smooth_basis}")
 
 
 _ACTIVATIONS = {"mish": nn.Mish, "relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
+
+
+def cosine_projection(horizon: int, k: int) -> torch.Tensor:
+    """(H, H) orthogonal projection onto the k lowest-frequency DCT-II vectors of length H (k >= H: I)."""
+    n = torch.arange(horizon, dtype=torch.float64)
+    basis = torch.stack([torch.cos(math.pi * (n + 0.5) * j / horizon) for j in range(min(k, horizon))], dim=1)
+    basis = basis / basis.norm(dim=0, keepdim=True)
+    return (basis @ basis.T).float()
 
 
 class FiLMLayer(nn.Module):
@@ -104,6 +124,8 @@ class MLPDenoiser(nn.Module):
             self.kp_scale = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
             nn.init.zeros_(self.kp_scale[-1].weight)
             nn.init.ones_(self.kp_scale[-1].bias)
+        proj = cosine_projection(self.sample_shape[0], cfg.smooth_basis) if cfg.smooth_basis else None
+        self.register_buffer("smooth", proj, persistent=False)  # None: no buffer, the output is not projected
         self.gate = None
         if cfg.input_gate:
             self.gate = nn.Sequential(nn.Linear(cfg.step_embed_dim, cfg.step_embed_dim), act(), nn.Linear(cfg.step_embed_dim, 1))
@@ -137,8 +159,14 @@ class MLPDenoiser(nn.Module):
             out = self.out(h)
         else:
             out = self.body(h)
+        kp = None
+        if self.kp_skip is not None:
+            kp = self.kp_scale(emb) * self.kp_skip(cond.reshape(b, -1)[:, -self.keypose_dim :])
+        if self.smooth is not None:  # everything but the gain path is low-passed along the horizon
+            out = out if kp is None else out + kp
+            out, kp = torch.einsum("ts,bsd->btd", self.smooth, out.view(b, *self.sample_shape)).reshape(b, -1), None
         if self.gain is not None:
             out = out + self.gain(emb) * x.reshape(b, -1)
-        if self.kp_skip is not None:
-            out = out + self.kp_scale(emb) * self.kp_skip(cond.reshape(b, -1)[:, -self.keypose_dim :])
+        if kp is not None:
+            out = out + kp
         return out.view(b, *self.sample_shape)
