@@ -263,3 +263,38 @@ def test_hierarchical_temporal_ensemble_averages_the_chunks_since_the_last_switc
     assert pred.calls == [1, 1] and gen.calls == [1, 1, 1]
     with pytest.raises(ValueError, match="execution must be one of"):
         hierarchical([0, 0, 0, 0], n=1, execution="ensemble")
+
+
+class NoiseGenerator(ScriptedGenerator):
+    """Chunks of pure noise from the policy's generator: what a rollout draws is visible."""
+
+    def predict_chunk(self, batch, generator=None):
+        return torch.randn((batch["state"].shape[0], self.horizon, 14), generator=generator)
+
+
+def _first_chunks(pol, seeds) -> np.ndarray:
+    pol.reset(len(seeds))
+    o = obs(np.zeros((len(seeds), 14)), 0)
+    o["seed"] = np.asarray(seeds)
+    return pol.act(o)
+
+
+def test_a_rollouts_noise_depends_on_its_seed_not_on_which_episodes_ran_before():
+    """Worker processes take the seeds in whatever order they come: the noise must not depend on it."""
+    a, b = ChunkPolicy(NoiseGenerator(use_keypose=False), seed=3), ChunkPolicy(NoiseGenerator(use_keypose=False), seed=3)
+    first_a, then_a = _first_chunks(a, [1_000_000_005]), _first_chunks(a, [1_000_000_007])
+    first_b, then_b = _first_chunks(b, [1_000_000_007]), _first_chunks(b, [1_000_000_005])
+    assert np.array_equal(first_a, then_b) and np.array_equal(then_a, first_b)
+    assert not np.allclose(first_a, then_a)
+    other = _first_chunks(ChunkPolicy(NoiseGenerator(use_keypose=False), seed=4), [1_000_000_005])
+    assert not np.allclose(other, first_a)  # the policy's own seed still counts
+    # the hierarchical controller too, and TemporalEnsemblePolicy
+    hier = [HierarchicalPolicy(ScriptedPredictor(_targets(), [0] * 4), NoiseGenerator(), n_action_steps=8, eps=0.06) for _ in range(2)]
+    _first_chunks(hier[0], [11])
+    assert np.array_equal(_first_chunks(hier[0], [12]), _first_chunks(hier[1], [12]))
+    te = [TemporalEnsemblePolicy(NoiseGenerator(use_keypose=False)) for _ in range(2)]
+    _first_chunks(te[0], [21])
+    assert np.array_equal(_first_chunks(te[0], [22]), _first_chunks(te[1], [22]))
+    # without episode seeds (a robot, the server: seed -1) the batches draw seed, seed + 1, ...
+    c = ChunkPolicy(NoiseGenerator(use_keypose=False), seed=3)
+    assert not np.allclose(_first_chunks(c, [-1]), _first_chunks(c, [-1]))

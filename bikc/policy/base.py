@@ -69,6 +69,29 @@ class PolicyBase:
         self._calls_ms: list[float] = []
         self._env_s = np.zeros(n)
 
+    def _new_rng(self) -> None:
+        """The noise of the next batch of episodes (called by ``reset``). At the batch's first step,
+        :meth:`_seed_from_episodes` re-seeds it from the policy's seed and the episodes' own seeds, so a
+        rollout draws the same noise whichever worker process runs it and in whatever order (with
+        ``evaluate.batch_size`` 1, its noise depends on its own seed only). Without episode seeds (a
+        robot, the policy server) the batches draw from seed, seed + 1, ... as they come."""
+        if not hasattr(self, "_base_seed"):
+            self._base_seed = int(self.seed)
+        self.rng = torch.Generator(device=self.device).manual_seed(self.seed)
+        self.seed += 1
+        self._rng_unseeded = True
+
+    def _seed_from_episodes(self, obs: dict[str, Any]) -> None:
+        if not getattr(self, "_rng_unseeded", False):
+            return
+        self._rng_unseeded = False
+        seeds = obs.get("seed")
+        seeds = np.asarray(seeds, dtype=np.int64).ravel() if seeds is not None else np.zeros(0, dtype=np.int64)
+        if not seeds.size or (seeds < 0).any():
+            return
+        hi, lo = np.random.SeedSequence([self._base_seed, *map(int, seeds)]).generate_state(2, np.uint32)
+        self.rng.manual_seed(((int(hi) << 32) | int(lo)) & ((1 << 63) - 1))
+
     def _timed(self, rows: np.ndarray, fn, *args, **kwargs):
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)

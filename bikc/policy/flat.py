@@ -30,8 +30,7 @@ class ChunkPolicy(PolicyBase):
         self.n = n
         self.history.reset()
         self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
-        self.rng = torch.Generator(device=self.device).manual_seed(self.seed)
-        self.seed += 1  # the next batch of episodes draws other noise
+        self._new_rng()
         self._start_log(n)
 
     def _chunks(self, rows: np.ndarray) -> np.ndarray:
@@ -39,6 +38,7 @@ class ChunkPolicy(PolicyBase):
         return self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()  # (b, H_a, 14)
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
+        self._seed_from_episodes(obs)
         active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
         self.history.push(obs)
         need = np.flatnonzero(active & np.array([not q for q in self.queues]))
@@ -62,6 +62,7 @@ class TemporalEnsemblePolicy(ChunkPolicy):
         self.past: list[deque[tuple[int, np.ndarray]]] = [deque(maxlen=self.generator.horizon) for _ in range(n)]
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
+        self._seed_from_episodes(obs)
         active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
         self.history.push(obs)
         rows = np.flatnonzero(active)

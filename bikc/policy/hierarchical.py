@@ -97,8 +97,7 @@ class HierarchicalPolicy(PolicyBase):
         self.past: list[deque[tuple[int, np.ndarray]]] = [deque(maxlen=self.generator.horizon) for _ in range(n)]
         self.started = np.zeros(n, dtype=bool)
         self.events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
-        self.rng = torch.Generator(device=self.device).manual_seed(self.seed)
-        self.seed += 1
+        self._new_rng()
         self._start_log(n)
 
     # -- the two networks ---------------------------------------------------------------------------
@@ -131,6 +130,7 @@ class HierarchicalPolicy(PolicyBase):
 
     # -- one control step -------------------------------------------------------------------------
     def act(self, obs: dict[str, Any]) -> np.ndarray:
+        self._seed_from_episodes(obs)
         active = np.asarray(obs.get("active", np.ones(self.n, dtype=bool)))
         t = np.asarray(obs["t"])
         qpos = np.asarray(obs["qpos"], dtype=np.float32)
