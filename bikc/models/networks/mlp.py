@@ -31,7 +31,8 @@ added. The paper's 1-D UNet makes neighbouring actions of a chunk share most of 
 MLP computes each of the H x D outputs separately, so whatever a one-step draw gets wrong, it gets wrong
 independently at every step of the chunk (measured on Transfer rollouts: consecutive actions of one draw
 differ by 0.023 rad, the demonstrations' by 0.008). The gain path stays unprojected, so the
-parameterization can still pass x_t through at low noise levels.
+parameterization can still pass x_t through at low noise levels. Measured on Transfer (README, "Where
+the draws' spread comes from"): worse than off over 3 training seeds, so no config sets it.
 """
 
 from __future__ import annotations
