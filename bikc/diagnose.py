@@ -171,8 +171,7 @@ def _step_abs(chunks: np.ndarray) -> float:
 def action_step(episodes: Sequence[Episode]) -> float | None:
     """The demonstrations' mean |a_t - a_(t-1)| over the arm joints, rad per control step: what a rollout's
     ``action_step_rad`` in results.json compares with."""
-    steps = [np.abs(np.diff(ep.arrays["action"][:, ARM_JOINT_IDX].astype(np.float64), axis=0)).mean() for ep in episodes
-             if len(ep.arrays["action"]) > 1]
+    steps = [_step_abs(ep.arrays["action"].astype(np.float64)) for ep in episodes if len(ep.arrays["action"]) > 1]
     return float(np.mean(steps)) if steps else None
 
 

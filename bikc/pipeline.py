@@ -462,8 +462,8 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 # -- skipping and invalidation -------------------------------------------------------------------
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
-               *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"))
-_LATER_NETWORK_KEYS = (("smooth_basis", 0),)  # network settings added later, in either model's section
+               *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
+               ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:
@@ -484,14 +484,13 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
     if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:
         parts["trajectory"].pop("switch_eps", None)  # the default keeps the keys of runs made before it
         parts["trajectory"].pop("switch_pad", None)
-    for head, key, default in _LATER_KEYS:  # settings added later: at their default, the keys of older runs stay
-        if isinstance(parts.get(head), dict) and parts[head].get(key, default) == default:
-            parts[head].pop(key, None)
-    for head in ("keypose_predictor", "trajectory"):
-        network = parts.get(head, {}).get("network") if isinstance(parts.get(head), dict) else None
-        for key, default in _LATER_NETWORK_KEYS if isinstance(network, dict) else ():
-            if network.get(key, default) == default:
-                network.pop(key, None)
+    for head, dotted, default in _LATER_KEYS:  # settings added later: at their default, the keys of older runs stay
+        *path, key = dotted.split(".")
+        node = parts.get(head)
+        for name in path:  # a nested setting (network.smooth_basis)
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(node, dict) and node.get(key, default) == default:
+            node.pop(key, None)
     parts["data"] = str(dataset_dir(cfg))
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

@@ -110,9 +110,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     call_ms: list[float] = []
     env_infer_s = np.zeros(n)
     unstable = np.zeros(n, dtype=bool)
-    prev_action = np.full((n, JOINTS), np.nan)
-    step_sum = np.zeros(n)  # sum over executed steps of the mean |a_t - a_(t-1)| over the arm joints
-    step_count = np.zeros(n, dtype=np.int64)
+    prev_action = np.zeros((n, JOINTS))
+    step_sum = np.zeros(n)  # sum over executed steps t >= 1 of the mean |a_t - a_(t-1)| over the arm joints
     seeds_arr = np.asarray(seeds)
     logs_itself = hasattr(policy, "inference_log")
 
@@ -145,9 +144,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                 ended_at[i] = t[i]
                 wall[i] = time.time() - start
                 continue
-            if not np.isnan(prev_action[i, 0]):
+            if t[i]:
                 step_sum[i] += float(np.abs(action[i] - prev_action[i])[ARM_JOINT_IDX].mean())
-                step_count[i] += 1
             prev_action[i] = action[i]
             t[i] += 1
             flags[i].append(obs[i]["stages"])
@@ -181,7 +179,7 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                 "wall_seconds": float(wall[i]),
                 "physics_error": bool(unstable[i]),
                 # mean |a_t - a_(t-1)| over the 12 arm joints (grippers left out), rad per control step
-                "action_step_rad": float(step_sum[i] / step_count[i]) if step_count[i] else None,
+                "action_step_rad": float(step_sum[i] / (t[i] - 1)) if t[i] > 1 else None,
             }
         )
         if hasattr(policy, "episode_info"):
