@@ -135,8 +135,15 @@ class TrajectorySection:
     # With switch_eps: the joints that reach test compares (as evaluate.reach_joints): "all" 7 values per
     # arm, "arm" the 6 arm joints without the gripper.
     switch_joints: Literal["all", "arm"] = "all"
+    # Beyond the paper: > 0 adds the steps since the current sub-stage began (the last keypose switch; the
+    # episode start for a flat policy), min(tau, clock_steps) / clock_steps, to the generator's condition.
+    # The scripted experts follow a timetable that the observation does not show while an arm holds still;
+    # 0: not given (the paper).
+    clock_steps: int = 0
 
     def __post_init__(self) -> None:
+        if self.clock_steps < 0:
+            raise ValueError(f"trajectory.clock_steps must be >= 0 (0: no sub-stage clock), got {self.clock_steps}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"trajectory.max_steps must be >= 1 (or null), got {self.max_steps}")
         if self.switch_eps is not None and not self.switch_eps > 0:

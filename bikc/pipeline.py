@@ -463,7 +463,8 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 # -- skipping and invalidation -------------------------------------------------------------------
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
-               ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0))
+               ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0),
+               ("trajectory", "clock_steps", 0))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:

@@ -54,10 +54,12 @@ class ScriptedGenerator(torch.nn.Module):
         self.hparams, self.section = HP, SECTION
         self.use_keypose = use_keypose
         self.calls: list[int] = []
+        self.stage_times: list[list[int]] = []  # what each call was told of its sub-stage's age
 
     def predict_chunk(self, batch, generator=None):
         b = batch["state"].shape[0]
         self.calls.append(b)
+        self.stage_times.append(batch["stage_time"].tolist())
         base = batch["keypose_next"][:, :1].numpy() if self.use_keypose else batch["state"][:, -1, :1].numpy()
         steps = (np.arange(self.horizon)[None, :, None] + 1) * 100.0
         return torch.as_tensor(np.broadcast_to(steps + base[:, :, None], (b, self.horizon, 14)).astype(np.float32))
@@ -205,6 +207,20 @@ def test_chunks_execute_n_action_steps_then_regenerate():
     acts = [pol.act(obs(far if t else np.zeros((1, 14)), t))[0, 0] for t in range(9)]
     assert gen.calls == [1, 1, 1]  # steps 0, 4 and 8
     assert acts[:5] == pytest.approx([101, 201, 301, 401, 101])
+
+
+def test_the_generator_is_told_the_steps_since_the_last_switch():
+    pol, pred, gen = hierarchical([0, 0, 0, 0], n=2, n_action_steps=4)
+    far, q = np.full((2, 14), -5.0), np.full((2, 14), -5.0)
+    q[1] = 1.0  # env 1 reaches keypose 1 at step 6
+    for t in range(11):
+        pol.act(obs(np.zeros((2, 14)) if t == 0 else (q if t >= 6 else far), t))
+    assert gen.stage_times == [[0, 0], [4, 4], [0], [8], [4]]  # t = 0, 4, 6 (env 1 switches), 8 (env 0), 10 (env 1)
+    flat = ChunkPolicy(ScriptedGenerator(use_keypose=False), n_action_steps=4)
+    flat.reset(1)
+    for t in range(5):
+        flat.act(obs(np.zeros((1, 14)), t))
+    assert flat.generator.stage_times == [[0], [4]]  # a flat policy's one sub-stage is the episode
 
 
 def test_reset_starts_new_episodes_from_their_start_pose():

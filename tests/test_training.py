@@ -58,6 +58,38 @@ def test_reach_boundaries_move_switches_to_where_the_reach_rule_fires():
     assert reach_boundaries(q, steps, kp, np.array([0, 0, 1, 0]), eps=0.05, joints="arm")[2] == out[2]
 
 
+def test_the_sub_stage_clock_counts_steps_since_the_sub_stage_began_and_conditions_the_generator(shard):
+    import numpy as np
+
+    from bikc.data.datamodule import EpisodeSamples
+    from bikc.data.shards import read_episodes
+
+    labels = json.loads((Path(shard) / "keyposes" / f"{LABELS}.json").read_text())["episodes"]
+    ep = next(iter(read_episodes(shard)))
+    for switch_eps in (None, 0.06):
+        spec = DataSpec(folder=str(shard), labels=LABELS, switch_eps=switch_eps)
+        samples = list(EpisodeSamples(spec, labels)(ep))
+        tau = np.array([s["stage_time"] for s in samples])
+        changed = [t for t in range(1, len(samples)) if not np.array_equal(samples[t]["keypose_next"], samples[t - 1]["keypose_next"])]
+        assert tau[0] == 0 and changed and all(tau[t] == 0 for t in changed)  # 0 where each sub-stage begins
+        assert all(tau[t] == tau[t - 1] + 1 for t in range(1, len(tau)) if t not in changed)
+    flat = list(EpisodeSamples(DataSpec(folder=str(shard)), None)(ep))
+    assert [s["stage_time"] for s in flat] == list(range(len(flat)))  # no keyposes: one sub-stage, the episode
+
+    dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, val_episodes=1, batch_size=4))
+    dm.setup()
+    spec, enc, _, train = _modules(dm, False)
+    net = {"name": "mlp", "hidden_dims": [32], "input_gain": True}
+    gen = TrajectoryGenerator({"keypose": "next", "horizon": 16, "encoder": enc, "network": net, "head": {"name": "consistency"},
+                               "clock_steps": 100}, spec, dm.stats, train)
+    batch = next(iter(dm.val_dataloader()))
+    early, late = (gen.condition({**batch, "stage_time": torch.full((len(batch["state"]),), v)}) for v in (0, 150))
+    assert torch.equal(early[:, -14:], late[:, -14:])  # the keypose stays last, where the networks look for it
+    assert (early[:, -15] == -1).all() and (late[:, -15] == 1).all()  # 0 -> -1, clamped at clock_steps -> 1
+    with pytest.raises(KeyError, match="clock_steps"):
+        gen.condition({k: v for k, v in batch.items() if k != "stage_time"})
+
+
 def test_split_is_by_episode_and_normalization_uses_training_data_only(shard):
     dm = BikcDataModule(DataSpec(folder=str(shard), labels=LABELS, val_episodes=1, batch_size=8))
     dm.setup()

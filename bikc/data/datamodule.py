@@ -120,6 +120,7 @@ class EpisodeSamples:
                 switched = reach_boundaries(ep.arrays["qpos"].astype(np.float32), steps, kp, modes, s.switch_eps,
                                             s.switch_joints)
                 j_of_t, bound = substage_index(switched, T)
+                starts = np.asarray(switched)
                 if s.switch_pad == "label":
                     # the target keypose switches where the reach test fires; chunks still run (and are
                     # padded) up to the labelled keypose step, so the generator keeps closing in on it
@@ -127,8 +128,9 @@ class EpisodeSamples:
                     bound = np.asarray([label_bound[j] for j in j_of_t], dtype=np.int64)
             else:
                 j_of_t, bound = substage_index(steps, T)
+                starts = np.asarray(steps)
         else:
-            j_of_t, bound = np.zeros(T, dtype=np.int64), np.full(T, T)
+            j_of_t, bound, starts = np.zeros(T, dtype=np.int64), np.full(T, T), np.zeros(1, dtype=np.int64)
         # each frame decoded once per pass over the episode, though obs_horizon samples show it
         decoded: dict[str, list[np.ndarray | None]] = {c: [None] * T for c in frames}
 
@@ -152,6 +154,7 @@ class EpisodeSamples:
                 sample["mode_next"] = modes[j + 1]
             if s.mode == "trajectory":
                 sample["action"] = actions[chunk_indices(t, s.horizon, bound[t])]
+                sample["stage_time"] = t - int(starts[j_of_t[t]])  # steps since this sub-stage began
             yield sample
 
 

@@ -52,7 +52,8 @@ class TrajectoryGenerator(L.LightningModule):
         self.horizon = self.section.horizon
         self.encoder = build_encoder(model["encoder"], obs_spec)
         kp_dim = JOINTS if self.use_keypose else 0
-        self.cond_dim = self.encoder.out_dim + kp_dim
+        self.clock_steps = self.section.clock_steps  # > 0: the steps since the sub-stage began are an input
+        self.cond_dim = self.encoder.out_dim + kp_dim + (1 if self.clock_steps else 0)
         self.head = build_head(model["head"], model["network"], (self.horizon, JOINTS), self.cond_dim, kp_dim,
                                total_steps=self.settings.max_steps)
         self.normalizer = Normalizer(stats={k: tuple(v) for k, v in stats.items()})
@@ -61,6 +62,13 @@ class TrajectoryGenerator(L.LightningModule):
     # -- shared -----------------------------------------------------------------------------------
     def condition(self, batch: dict[str, Any]) -> torch.Tensor:
         feats = [encode_observation(self.encoder, self.normalizer, batch)]
+        if self.clock_steps:
+            if "stage_time" not in batch:
+                raise KeyError("this trajectory generator was trained with trajectory.clock_steps > 0 and needs "
+                               "batch['stage_time'], the steps since the current sub-stage began")
+            tau = torch.as_tensor(batch["stage_time"], device=feats[0].device).float().clamp(0, self.clock_steps)
+            # in [-1, 1] like the normalized inputs; before the keypose, which the networks expect last
+            feats.append((2.0 * tau / self.clock_steps - 1.0)[:, None])
         if self.use_keypose:
             feats.append(self.normalizer.normalize("keypose", batch["keypose_next"].float()))
         return torch.cat(feats, dim=-1)

@@ -33,8 +33,9 @@ class ChunkPolicy(PolicyBase):
         self._new_rng()
         self._start_log(n)
 
-    def _chunks(self, rows: np.ndarray) -> np.ndarray:
+    def _chunks(self, rows: np.ndarray, t: np.ndarray) -> np.ndarray:
         batch = self.history.batch(rows, self.inputs, self.device)
+        batch["stage_time"] = torch.as_tensor(np.asarray(t)[rows], device=self.device)  # one sub-stage: the episode
         return self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()  # (b, H_a, 14)
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
@@ -43,7 +44,7 @@ class ChunkPolicy(PolicyBase):
         self.history.push(obs)
         need = np.flatnonzero(active & np.array([not q for q in self.queues]))
         if need.size:
-            for i, chunk in zip(need, self._chunks(need), strict=True):
+            for i, chunk in zip(need, self._chunks(need, np.asarray(obs["t"])), strict=True):
                 self.queues[i].extend(chunk[: self.n_action_steps])
         return self._pop(active)
 
@@ -70,7 +71,7 @@ class TemporalEnsemblePolicy(ChunkPolicy):
         if not rows.size:
             return out
         t = np.asarray(obs["t"])
-        for i, chunk in zip(rows, self._chunks(rows), strict=True):
+        for i, chunk in zip(rows, self._chunks(rows, t), strict=True):
             self.past[i].append((int(t[i]), chunk))
             out[i] = ensemble_action(self.past[i], int(t[i]), self.m)
         return out

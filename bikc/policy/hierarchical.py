@@ -92,6 +92,7 @@ class HierarchicalPolicy(PolicyBase):
         self.k_cur = np.zeros((n, JOINTS), dtype=np.float32)
         self.k_nxt = np.zeros((n, JOINTS), dtype=np.float32)
         self.m_nxt = np.zeros(n, dtype=bool)
+        self.t_switch = np.zeros(n, dtype=np.int64)  # the step the current sub-stage began (trajectory.clock_steps)
         self.last_action = np.zeros((n, JOINTS), dtype=np.float32)
         self.queues: list[deque[np.ndarray]] = [deque() for _ in range(n)]
         self.past: list[deque[tuple[int, np.ndarray]]] = [deque(maxlen=self.generator.horizon) for _ in range(n)]
@@ -119,6 +120,7 @@ class HierarchicalPolicy(PolicyBase):
     def _generate(self, rows: np.ndarray, t: np.ndarray) -> None:
         batch = self.history.batch(rows, self.in_gen, self.device)
         batch["keypose_next"] = torch.as_tensor(self.k_nxt[rows], device=self.device)
+        batch["stage_time"] = torch.as_tensor(np.asarray(t)[rows] - self.t_switch[rows], device=self.device)
         chunks = self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()
         for i, chunk in zip(rows, chunks, strict=True):
             self.queues[i].clear()
@@ -144,6 +146,7 @@ class HierarchicalPolicy(PolicyBase):
             self.events[i][-1]["reached_at"] = int(t[i])
         self.k_cur[reached] = self.k_nxt[reached]
         switch = np.flatnonzero(new | reached)
+        self.t_switch[switch] = t[switch]
         for i in switch:  # chunks generated towards the keypose just reached are not averaged in
             self.past[i].clear()
         if switch.size:
