@@ -329,7 +329,7 @@ def set_sampling(module, assignments: Sequence[str], where: str = "sampling") ->
         raise ConfigError(f"--{where} {', '.join(assignments)}: {err}") from None
 
 
-def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | None = None, *, run_dir: Path | None = None,
+def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path | list[Path], keypose: Path | None = None, *, run_dir: Path | None = None,
                  label: str | None = None, sampling: Sequence[str] = (), keypose_sampling: Sequence[str] = (),
                  video_dir: Path | None = None) -> dict[str, Any]:
     """Closed-loop evaluation of checkpoints with a config's task and ``evaluate`` settings: S blocks of N
@@ -361,7 +361,7 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path, keypose: Path | N
                                   manifest, setup=setup, advance=bar.update)
     results.update({"method": label or cfg.method, "run": str(run_dir or ""), "checkpoint_step": policy.generator.checkpoint_step,
                     "seed": int(cfg.seed), "checkpoint": ev.checkpoint,
-                    "checkpoints": {"trajectory": str(trajectory), "keypose_predictor": str(keypose) if keypose else None},
+                    "checkpoints": {"trajectory": str(trajectory) if isinstance(trajectory, (str, Path)) else [str(t) for t in trajectory], "keypose_predictor": str(keypose) if keypose else None},
                     "sampling": {"trajectory": list(sampling), "keypose": list(keypose_sampling)}, "evaluate": dataclasses.asdict(ev),
                     "nfe": policy.generator.head.nfe, "eval_seconds": time.time() - start})
     write_results(out, results)

@@ -153,6 +153,25 @@ def test_consistency_boundary_condition_and_scalings():
     assert c_out[1].item() == pytest.approx(0.5 * (80 - 0.002) / math.sqrt(0.25 + 6400))
 
 
+def test_consistency_sample_average_takes_the_mean_of_independent_draws():
+    head = make_head("consistency").eval()
+    cond = torch.randn(3, COND).repeat(64, 1)  # 64 rows of each of 3 conditions
+    single = head.sample(cond, generator=torch.Generator().manual_seed(1))
+    assert head.cfg.sample_average == 1 and head.nfe == 1
+    head.configure_sampling(sample_average=16)
+    mean = head.sample(cond, generator=torch.Generator().manual_seed(1))
+    assert mean.shape == single.shape and head.nfe == 1  # one batched call
+    spread = lambda x: x.view(64, 3, *SHAPE).std(dim=0).mean().item()  # noqa: E731  - across rows of one condition
+    assert spread(mean) < 0.4 * spread(single)  # ~1/4 for 16 independent draws
+    centre = lambda x: x.view(64, 3, *SHAPE).mean(dim=0)  # noqa: E731
+    assert (centre(mean) - centre(single)).abs().max().item() < 3 * spread(single) / 8  # the same distribution's mean
+    head.configure_sampling(sample_average=1)
+    torch.testing.assert_close(head.sample(cond, generator=torch.Generator().manual_seed(1)), single)  # unchanged draws
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="sample_average must be a whole number"):
+            head.configure_sampling(sample_average=bad)
+
+
 def test_karras_sigmas_and_curriculum():
     s = karras_sigmas(11, 0.002, 80.0, 7.0)
     assert s[0].item() == pytest.approx(0.002) and s[-1].item() == pytest.approx(80.0) and (s[1:] > s[:-1]).all()

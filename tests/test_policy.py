@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from bikc.policy import ChunkPolicy, HierarchicalPolicy, TemporalEnsemblePolicy, keypose_reached
+from bikc.policy.ensemble import GeneratorEnsemble
 
 HP = {"model": {"obs_horizon": 2, "use_object_state": False}, "obs_spec": {"cameras": []}}
 SECTION = SimpleNamespace(obs_horizon=2, use_object_state=False)  # what a policy reads of a module's config section
@@ -314,3 +315,64 @@ def test_a_rollouts_noise_depends_on_its_seed_not_on_which_episodes_ran_before()
     # without episode seeds (a robot, the server: seed -1) the batches draw seed, seed + 1, ...
     c = ChunkPolicy(NoiseGenerator(use_keypose=False), seed=3)
     assert not np.allclose(_first_chunks(c, [-1]), _first_chunks(c, [-1]))
+
+
+class ShiftedGenerator(ScriptedGenerator):
+    """A scripted generator whose chunks are shifted by ``shift``: which member gave what is visible."""
+
+    def __init__(self, shift: float, horizon: int = 16) -> None:
+        super().__init__()
+        self.shift, self.horizon = shift, horizon
+
+    def predict_chunk(self, batch, generator=None):
+        return super().predict_chunk(batch, generator) + self.shift
+
+
+def test_an_ensemble_of_generators_executes_the_mean_of_their_chunks():
+    members = [ShiftedGenerator(0.0), ShiftedGenerator(3.0), ShiftedGenerator(-9.0)]
+    ens = GeneratorEnsemble(members)
+    assert ens.use_keypose and ens.horizon == 16
+    pol = HierarchicalPolicy(ScriptedPredictor(_targets(), [0] * 4), ens, n_action_steps=8, eps=0.06)
+    pol.reset(2)
+    far = np.full((2, 14), -5.0)
+    acts = [pol.act(obs(far, t))[:, 0] for t in range(9)]
+    assert acts[0] == pytest.approx([100 + 1.0 - 2.0] * 2)  # (0 + 3 - 9) / 3 = -2 on keypose 1's chunk
+    assert acts[7] == pytest.approx([800 + 1.0 - 2.0] * 2) and acts[8] == pytest.approx([100 + 1.0 - 2.0] * 2)
+    assert [m.calls for m in members] == [[2, 2]] * 3  # every member drew each chunk, for both envs at once
+    # what sampling settings change reaches every member's head; members must read the same inputs
+    with pytest.raises(ValueError, match="at least 2"):
+        GeneratorEnsemble(members[:1])
+    with pytest.raises(ValueError, match="member 1 cannot join .* horizon differ .8 against 16"):
+        GeneratorEnsemble([ShiftedGenerator(0.0), ShiftedGenerator(0.0, horizon=8)])
+    flat = ShiftedGenerator(0.0)
+    flat.use_keypose = False
+    with pytest.raises(ValueError, match="keypose conditioning differ"):
+        GeneratorEnsemble([ShiftedGenerator(0.0), flat])
+
+
+def test_an_ensemble_draws_each_members_noise_and_changes_every_members_sampling():
+    import bikc.builtins  # noqa: F401
+    from bikc.models.common import build_head
+
+    class Member(torch.nn.Module):
+        horizon, use_keypose = 4, True
+
+        def __init__(self, seed: int) -> None:
+            super().__init__()
+            torch.manual_seed(seed)
+            self.hparams, self.section = HP, SECTION
+            self.head = build_head({"name": "consistency"}, {"name": "mlp", "hidden_dims": [16]}, (4, 14), 3, 0, total_steps=10)
+
+        def predict_chunk(self, batch, generator=None):
+            return self.head.sample(torch.zeros(batch["state"].shape[0], 3), generator=generator)
+
+    a, b = Member(0).eval(), Member(1).eval()
+    ens = GeneratorEnsemble([a, b])
+    batch = {"state": torch.zeros(5, 2, 14)}
+    got = ens.predict_chunk(batch, generator=torch.Generator().manual_seed(7))
+    g = torch.Generator().manual_seed(7)  # the members draw in turn from the one generator
+    want = (a.predict_chunk(batch, generator=g) + b.predict_chunk(batch, generator=g)) / 2
+    torch.testing.assert_close(got, want)
+    assert ens.head.nfe == 2
+    ens.head.configure_sampling(sample_temperature=0.0)
+    assert a.head.cfg.sample_temperature == 0.0 and b.head.cfg.sample_temperature == 0.0

@@ -6,6 +6,7 @@ Examples:
   python tools/eval.py --run runs/transfer_cube/act/20261214-160000 evaluate.execution=chunk
   python tools/eval.py --run runs/transfer_cube/cp/20261214-160000 evaluate.seed_offset=5000 evaluate.seeds=3
   python tools/eval.py --run runs/transfer_cube/bikc_plus/20261214-160000 --sampling steps=2
+  python tools/eval.py --run runs/transfer_cube/bikc_plus/A --trajectory A/trajectory/checkpoints/last.ckpt --trajectory B/trajectory/checkpoints/last.ckpt
   python tools/eval.py --trajectory path/to/trajectory.ckpt --keypose path/to/keypose.ckpt --config configs/state/bikc_plus.yaml
 
 The run's saved config.yaml supplies the task and the evaluation settings (override them as key=value);
@@ -27,7 +28,9 @@ def main() -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", type=Path, help="a run folder (its config.yaml and checkpoints)")
     p.add_argument("--config", type=Path, help="a config (with --trajectory): task and evaluation settings")
-    p.add_argument("--trajectory", type=Path, help="trajectory generator checkpoint (default: the run's)")
+    p.add_argument("--trajectory", type=Path, action="append", default=[],
+                   help="trajectory generator checkpoint (default: the run's); given twice or more, the generators are "
+                        "deployed as one ensemble, the mean of their chunks (beyond the paper)")
     p.add_argument("--keypose", type=Path, help="keypose predictor checkpoint (hierarchical policies; default: the run's)")
     p.add_argument("--sampling", action="append", default=[], metavar="KEY=VALUE", help="trajectory head sampling setting (repeatable)")
     p.add_argument("--keypose-sampling", action="append", default=[], metavar="KEY=VALUE", help="keypose head sampling setting")
@@ -57,18 +60,18 @@ def main() -> int:
     if args.run is not None:
         # evaluate.checkpoint=best on the command line counts before the config is validated
         which = OmegaConf.select(apply_overrides(read_config(config), overrides), "evaluate.checkpoint", default="last")
-        traj = traj or find_checkpoint(args.run / "trajectory", which)
+        traj = traj or [find_checkpoint(args.run / "trajectory", which)]
         if kp is None and (args.run / "keypose_predictor").is_dir():
             kp = find_checkpoint(args.run / "keypose_predictor", which)
-    if traj is None:
+    if not traj:
         raise BikcError("give --trajectory CKPT (or --run RUN_FOLDER)")
-    ckpt_mods = checkpoint_plugins(traj) + (checkpoint_plugins(kp) if kp else [])
+    ckpt_mods = [m for t in traj for m in checkpoint_plugins(t)] + (checkpoint_plugins(kp) if kp else [])
     load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *ckpt_mods])))
     cfg = load_config(config, overrides)
     out = args.out or (args.run / "evals" if args.run else Path("runs") / "evals") / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     label = args.label or cfg.method
-    results = evaluate_run(cfg, out, traj, kp, run_dir=args.run, label=label, sampling=args.sampling,
+    results = evaluate_run(cfg, out, traj[0] if len(traj) == 1 else traj, kp, run_dir=args.run, label=label, sampling=args.sampling,
                            keypose_sampling=args.keypose_sampling)
     table = markdown_table([{"method": label, "results": results}])
     atomic_write_text(out / "results.md", f"# {label} on {cfg.task.name}\n\n" + table + "\n" + TABLE_NOTE)

@@ -128,16 +128,31 @@ def load_module(path: str | Path, ema: bool = True, device: str | torch.device =
     return module.to(device).eval()
 
 
-def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path, keypose_ckpt: str | Path | None, n_action_steps: int,
-                 seed: int = 0):
+def load_generator(trajectory_ckpt: str | Path | list[str | Path], ema: bool = True) -> torch.nn.Module:
+    """A trajectory generator, or with several checkpoints their ensemble (the mean of their chunks,
+    beyond the paper: :mod:`bikc.policy.ensemble`)."""
+    paths = [trajectory_ckpt] if isinstance(trajectory_ckpt, (str, Path)) else list(trajectory_ckpt)
+    if len(paths) == 1:
+        return load_module(paths[0], ema=ema)
+    from bikc.policy.ensemble import GeneratorEnsemble
+
+    try:
+        return GeneratorEnsemble([load_module(p, ema=ema) for p in paths], names=[str(p) for p in paths])
+    except ValueError as err:
+        raise BikcError(f"these trajectory generators cannot be deployed as one ensemble: {err}") from None
+
+
+def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path | list[str | Path], keypose_ckpt: str | Path | None,
+                 n_action_steps: int, seed: int = 0):
     """The deployed policy: hierarchical (Algorithm 1) when there is a keypose predictor, else a flat
-    policy executing chunks or ACT's temporal ensemble (``evaluate.execution``)."""
+    policy executing chunks or ACT's temporal ensemble (``evaluate.execution``). Several trajectory
+    checkpoints deploy as one ensemble."""
     from bikc.policy.flat import ChunkPolicy, TemporalEnsemblePolicy
     from bikc.policy.hierarchical import HierarchicalPolicy
 
     ev = evaluate
     device = pick_device(ev.device)
-    generator = load_module(trajectory_ckpt, ema=ev.ema)
+    generator = load_generator(trajectory_ckpt, ema=ev.ema)
     if generator.use_keypose:
         if keypose_ckpt is None:
             raise BikcError(f"{trajectory_ckpt} is keypose-conditioned: give the keypose predictor's checkpoint too")

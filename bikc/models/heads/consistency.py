@@ -45,6 +45,10 @@ class ConsistencyConfig:
     # Scale of the initial noise at sampling: 1 draws from the model (the paper); 0 evaluates the model at
     # the centre of its noise distribution, a deterministic sample (what ACT does with its cVAE's z = 0).
     sample_temperature: float = 1.0
+    # Beyond the paper: the mean of this many independent one-step draws per sample (1: one draw, the
+    # paper). The K draws run as one batched network call; the mean estimates the model's conditional
+    # mean, which removes the draws' noise but also averages distinct modes into one (multi-modal demos).
+    sample_average: int = 1
     clip_sample: bool = True  # samples live in the normalized [-1, 1] range
 
     def __post_init__(self) -> None:
@@ -54,6 +58,8 @@ class ConsistencyConfig:
             raise ValueError(f"need 2 <= s0 <= s1, got s0={self.s0}, s1={self.s1}")
         if not 0.0 <= self.sample_temperature <= 1.0:
             raise ValueError(f"sample_temperature must lie in [0, 1], got {self.sample_temperature}")
+        if isinstance(self.sample_average, bool) or not isinstance(self.sample_average, int) or self.sample_average < 1:
+            raise ValueError(f"sample_average must be a whole number of draws >= 1, got {self.sample_average!r}")
         for s in self.sample_sigmas:
             if not self.sigma_min < s < self.sigma_max:
                 raise ValueError(f"sample_sigmas must lie in (sigma_min, sigma_max), got {s}")
@@ -137,6 +143,13 @@ class ConsistencyHead(Head):
     # -- sampling -----------------------------------------------------------------------------
     @torch.no_grad()
     def sample(self, cond, generator=None):
+        k = self.cfg.sample_average
+        if k == 1:
+            return self._draw(cond, generator)
+        draws = self._draw(cond.repeat_interleave(k, dim=0), generator)  # (B * K, T, D), row i's K draws adjacent
+        return draws.view(cond.shape[0], k, *draws.shape[1:]).mean(dim=1)
+
+    def _draw(self, cond, generator=None):
         b = cond.shape[0]
         full = lambda v: torch.full((b,), float(v), device=cond.device, dtype=cond.dtype)  # noqa: E731
         x = self.noise(b, cond, generator) * (self.cfg.sigma_max * self.cfg.sample_temperature)
