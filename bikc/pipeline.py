@@ -364,6 +364,8 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path | list[Path], keyp
                     "checkpoints": {"trajectory": str(trajectory) if isinstance(trajectory, (str, Path)) else [str(t) for t in trajectory], "keypose_predictor": str(keypose) if keypose else None},
                     "sampling": {"trajectory": list(sampling), "keypose": list(keypose_sampling)}, "evaluate": dataclasses.asdict(ev),
                     "nfe": policy.generator.head.nfe, "eval_seconds": time.time() - start})
+    if hasattr(policy.generator, "checkpoint_steps"):  # an ensemble: every member's step
+        results["checkpoint_steps"] = policy.generator.checkpoint_steps
     write_results(out, results)
     return results
 

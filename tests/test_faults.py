@@ -176,6 +176,7 @@ def test_eval_honours_checkpoint_best_from_the_command_line(demos, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads((tmp_path / "ens" / "results.json").read_text())
     assert res["checkpoints"]["trajectory"] == [best, last] and res["nfe"] == 2 and res["aggregate"]["rollouts"] == 1
+    assert res["checkpoint_steps"] == [res["checkpoint_step"], 4]
     other = tool("fit.py", *fit_args(root, "h8", "train.max_steps=2", "trajectory.horizon=8", "trajectory.n_action_steps=4",
                                      "stages=[record, label, fit_trajectory]", config="configs/state/cp.yaml"))
     assert other.returncode == 0, other.stderr[-2000:]
@@ -183,7 +184,7 @@ def test_eval_honours_checkpoint_best_from_the_command_line(demos, tmp_path):
     out = tool("eval.py", "--run", str(run), "--trajectory", last, "--trajectory", str(h8), "evaluate.episodes=1",
                "--out", str(tmp_path / "bad"))
     clean_error(out, "cannot be deployed as one ensemble", str(h8), "horizon differ (8 against 16)")
-    assert not (tmp_path / "bad" / "results.json").exists()
+    assert not (tmp_path / "bad").exists()  # nothing evaluated, no folder left
 
 
 def test_labels_of_another_recording_are_refused_and_relabelled_by_fit(tmp_path):

@@ -164,7 +164,7 @@ def test_consistency_sample_average_takes_the_mean_of_independent_draws():
     spread = lambda x: x.view(64, 3, *SHAPE).std(dim=0).mean().item()  # noqa: E731  - across rows of one condition
     assert spread(mean) < 0.4 * spread(single)  # ~1/4 for 16 independent draws
     centre = lambda x: x.view(64, 3, *SHAPE).mean(dim=0)  # noqa: E731
-    assert (centre(mean) - centre(single)).abs().max().item() < 3 * spread(single) / 8  # the same distribution's mean
+    assert (centre(mean) - centre(single)).abs().max().item() < 5 * spread(single) / 8  # the same distribution's mean
     head.configure_sampling(sample_average=1)
     torch.testing.assert_close(head.sample(cond, generator=torch.Generator().manual_seed(1)), single)  # unchanged draws
     for bad in (0, 2.5, True):

@@ -342,7 +342,7 @@ def test_an_ensemble_of_generators_executes_the_mean_of_their_chunks():
     # what sampling settings change reaches every member's head; members must read the same inputs
     with pytest.raises(ValueError, match="at least 2"):
         GeneratorEnsemble(members[:1])
-    with pytest.raises(ValueError, match="member 1 cannot join .* horizon differ .8 against 16"):
+    with pytest.raises(ValueError, match="member 1 cannot join .* their horizon differ .8 against 16"):
         GeneratorEnsemble([ShiftedGenerator(0.0), ShiftedGenerator(0.0, horizon=8)])
     flat = ShiftedGenerator(0.0)
     flat.use_keypose = False
@@ -376,3 +376,7 @@ def test_an_ensemble_draws_each_members_noise_and_changes_every_members_sampling
     assert ens.head.nfe == 2
     ens.head.configure_sampling(sample_temperature=0.0)
     assert a.head.cfg.sample_temperature == 0.0 and b.head.cfg.sample_temperature == 0.0
+    b.head = build_head({"name": "ddpm"}, {"name": "mlp", "hidden_dims": [16]}, (4, 14), 3, 0, total_steps=10)
+    with pytest.raises(KeyError, match="member 1: .*no setting 'sample_average'"):
+        ens.head.configure_sampling(sample_average=2)  # a consistency-only setting: no member changes
+    assert a.head.cfg.sample_average == 1

@@ -69,10 +69,16 @@ def main() -> int:
     load_plugins(plugin_dirs(dirs), list(dict.fromkeys([*modules, *ckpt_mods])))
     cfg = load_config(config, overrides)
     out = args.out or (args.run / "evals" if args.run else Path("runs") / "evals") / time.strftime("%Y%m%d-%H%M%S")
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     label = args.label or cfg.method
-    results = evaluate_run(cfg, out, traj[0] if len(traj) == 1 else traj, kp, run_dir=args.run, label=label, sampling=args.sampling,
-                           keypose_sampling=args.keypose_sampling)
+    try:
+        results = evaluate_run(cfg, out, traj[0] if len(traj) == 1 else traj, kp, run_dir=args.run, label=label,
+                               sampling=args.sampling, keypose_sampling=args.keypose_sampling)
+    except BaseException:
+        if created and not any(out.iterdir()):  # nothing evaluated: leave no empty results folder behind
+            out.rmdir()
+        raise
     table = markdown_table([{"method": label, "results": results}])
     atomic_write_text(out / "results.md", f"# {label} on {cfg.task.name}\n\n" + table + "\n" + TABLE_NOTE)
     print(table, end="")

@@ -22,8 +22,8 @@ from bikc.policy.base import ModelInputs
 class _Heads:
     """What the policy and the evaluation ask of ``generator.head``, for every member at once."""
 
-    def __init__(self, members: nn.ModuleList) -> None:
-        self._members = members
+    def __init__(self, members: nn.ModuleList, names: list[str]) -> None:
+        self._members, self._names = members, names
 
     @property
     def nfe(self) -> int:
@@ -34,6 +34,14 @@ class _Heads:
         return self._members[0].head.cfg
 
     def configure_sampling(self, **changes: Any) -> None:
+        """The same change for every member, or for none: each member is tried on a copy first."""
+        import copy
+
+        for m, name in zip(self._members, self._names, strict=True):
+            try:
+                copy.deepcopy(m.head).configure_sampling(**changes)
+            except (KeyError, TypeError, ValueError) as err:
+                raise type(err)(f"{name}: {err.args[0] if err.args else err}") from None
         for m in self._members:
             m.head.configure_sampling(**changes)
 
@@ -49,13 +57,14 @@ class GeneratorEnsemble(nn.Module):
             for what, a, b in (("observation inputs (history, object state, cameras)", ModelInputs.of(m), ins),
                                ("horizon", m.horizon, first.horizon), ("keypose conditioning", m.use_keypose, first.use_keypose)):
                 if a != b:
-                    raise ValueError(f"{name} cannot join an ensemble with {names[0]}: its {what} differ ({a} against {b})")
+                    raise ValueError(f"{name} cannot join an ensemble with {names[0]}: their {what} differ ({a} against {b})")
         self.members = nn.ModuleList(members)
-        self.head = _Heads(self.members)
+        self.head = _Heads(self.members, names)
         self.use_keypose, self.horizon = first.use_keypose, first.horizon
         self.section, self.hparams = first.section, dict(first.hparams)
         self.hparams["plugins"] = list(dict.fromkeys(p for m in members for p in m.hparams.get("plugins") or []))
-        self.checkpoint_step = getattr(first, "checkpoint_step", 0)
+        self.checkpoint_steps = [int(getattr(m, "checkpoint_step", 0)) for m in members]  # every member's
+        self.checkpoint_step = self.checkpoint_steps[0]
 
     @torch.no_grad()
     def predict_chunk(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> torch.Tensor:

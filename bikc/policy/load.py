@@ -155,7 +155,8 @@ def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path | list[s
     generator = load_generator(trajectory_ckpt, ema=ev.ema)
     if generator.use_keypose:
         if keypose_ckpt is None:
-            raise BikcError(f"{trajectory_ckpt} is keypose-conditioned: give the keypose predictor's checkpoint too")
+            named = trajectory_ckpt if isinstance(trajectory_ckpt, (str, Path)) else ", ".join(map(str, trajectory_ckpt))
+            raise BikcError(f"{named} is keypose-conditioned: give the keypose predictor's checkpoint too")
         predictor = load_module(keypose_ckpt, ema=ev.ema)
         return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=ev.eps, mode_threshold=ev.mode_threshold,
                                   reach_on=ev.reach_on, coordination_norm=ev.coordination_norm, repredict=ev.repredict,

@@ -147,7 +147,7 @@ class ConsistencyHead(Head):
         if k == 1:
             return self._draw(cond, generator)
         draws = self._draw(cond.repeat_interleave(k, dim=0), generator)  # (B * K, T, D), row i's K draws adjacent
-        return draws.view(cond.shape[0], k, *draws.shape[1:]).mean(dim=1)
+        return draws.reshape(cond.shape[0], k, *draws.shape[1:]).mean(dim=1)
 
     def _draw(self, cond, generator=None):
         b = cond.shape[0]
