@@ -339,7 +339,7 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path | list[Path], keyp
     import dataclasses
 
     from bikc.data.shards import read_manifest
-    from bikc.policy.load import build_policy
+    from bikc.policy.load import build_policy, trajectory_paths
     from bikc.progress import progress_bar
     from bikc.results import evaluate_blocks, write_results
 
@@ -359,9 +359,10 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path | list[Path], keyp
     with progress_bar(total=ev.episodes * ev.seeds, desc=f"evaluate {label or cfg.method}", unit="rollout") as bar:
         results = evaluate_blocks(policy, to_container(cfg.task), ev, video_dir if video_dir is not None else out / "videos",
                                   manifest, setup=setup, advance=bar.update)
+    traj_paths = [str(p) for p in trajectory_paths(trajectory)]  # several: an ensemble
     results.update({"method": label or cfg.method, "run": str(run_dir or ""), "checkpoint_step": policy.generator.checkpoint_step,
                     "seed": int(cfg.seed), "checkpoint": ev.checkpoint,
-                    "checkpoints": {"trajectory": str(trajectory) if isinstance(trajectory, (str, Path)) else [str(t) for t in trajectory], "keypose_predictor": str(keypose) if keypose else None},
+                    "checkpoints": {"trajectory": traj_paths[0] if len(traj_paths) == 1 else traj_paths, "keypose_predictor": str(keypose) if keypose else None},
                     "sampling": {"trajectory": list(sampling), "keypose": list(keypose_sampling)}, "evaluate": dataclasses.asdict(ev),
                     "nfe": policy.generator.head.nfe, "eval_seconds": time.time() - start})
     if hasattr(policy.generator, "checkpoint_steps"):  # an ensemble: every member's step

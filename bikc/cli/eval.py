@@ -73,7 +73,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     label = args.label or cfg.method
     try:
-        results = evaluate_run(cfg, out, traj[0] if len(traj) == 1 else traj, kp, run_dir=args.run, label=label,
+        results = evaluate_run(cfg, out, traj, kp, run_dir=args.run, label=label,
                                sampling=args.sampling, keypose_sampling=args.keypose_sampling)
     except BaseException:
         if created and not any(out.iterdir()):  # nothing evaluated: leave no empty results folder behind

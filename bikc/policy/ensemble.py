@@ -29,17 +29,11 @@ class _Heads:
     def nfe(self) -> int:
         return sum(m.head.nfe for m in self._members)
 
-    @property
-    def cfg(self) -> Any:
-        return self._members[0].head.cfg
-
     def configure_sampling(self, **changes: Any) -> None:
-        """The same change for every member, or for none: each member is tried on a copy first."""
-        import copy
-
+        """The same change for every member, or for none: every member's new config is checked first."""
         for m, name in zip(self._members, self._names, strict=True):
             try:
-                copy.deepcopy(m.head).configure_sampling(**changes)
+                m.head.sampling_config(**changes)
             except (KeyError, TypeError, ValueError) as err:
                 raise type(err)(f"{name}: {err.args[0] if err.args else err}") from None
         for m in self._members:

@@ -128,10 +128,15 @@ def load_module(path: str | Path, ema: bool = True, device: str | torch.device =
     return module.to(device).eval()
 
 
+def trajectory_paths(trajectory_ckpt: str | Path | list[str | Path]) -> list[Path]:
+    """One trajectory checkpoint or several (an ensemble), as a list."""
+    return [Path(trajectory_ckpt)] if isinstance(trajectory_ckpt, (str, Path)) else [Path(p) for p in trajectory_ckpt]
+
+
 def load_generator(trajectory_ckpt: str | Path | list[str | Path], ema: bool = True) -> torch.nn.Module:
     """A trajectory generator, or with several checkpoints their ensemble (the mean of their chunks,
     beyond the paper: :mod:`bikc.policy.ensemble`)."""
-    paths = [trajectory_ckpt] if isinstance(trajectory_ckpt, (str, Path)) else list(trajectory_ckpt)
+    paths = trajectory_paths(trajectory_ckpt)
     if len(paths) == 1:
         return load_module(paths[0], ema=ema)
     from bikc.policy.ensemble import GeneratorEnsemble
@@ -155,7 +160,7 @@ def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path | list[s
     generator = load_generator(trajectory_ckpt, ema=ev.ema)
     if generator.use_keypose:
         if keypose_ckpt is None:
-            named = trajectory_ckpt if isinstance(trajectory_ckpt, (str, Path)) else ", ".join(map(str, trajectory_ckpt))
+            named = ", ".join(map(str, trajectory_paths(trajectory_ckpt)))
             raise BikcError(f"{named} is keypose-conditioned: give the keypose predictor's checkpoint too")
         predictor = load_module(keypose_ckpt, ema=ev.ema)
         return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=ev.eps, mode_threshold=ev.mode_threshold,

@@ -62,12 +62,16 @@ class Head(nn.Module, abc.ABC):
         a field of ``cfg`` that does not exist raises KeyError naming the valid ones; the config's own
         checks run again (ValueError or TypeError). Heads that derive state from these settings
         override :meth:`sampling_changed`."""
+        self.cfg = self.sampling_config(**changes)
+        self.sampling_changed()
+
+    def sampling_config(self, **changes: Any) -> Any:
+        """The config :meth:`configure_sampling` would set, checked as it checks it, without changing the head."""
         fields = {f.name for f in dataclasses.fields(self.cfg)}
         unknown = sorted(set(changes) - fields)
         if unknown:
             raise KeyError(f"{type(self).__name__} has no setting {', '.join(map(repr, unknown))} (settings: {', '.join(sorted(fields))})")
-        self.cfg = dataclasses.replace(self.cfg, **changes)
-        self.sampling_changed()
+        return dataclasses.replace(self.cfg, **changes)
 
     def sampling_changed(self) -> None:
         """Called after :meth:`configure_sampling` changed ``cfg`` (nothing to do by default)."""
