@@ -450,10 +450,11 @@ _UPSTREAM = ("seed", "task", "data", "keyposes")
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("record", stage_record),
     Stage("label", stage_label),
-    Stage("fit_keypose", stage_fit_keypose, inputs=(*_UPSTREAM, "keypose_predictor", "train"), ignore=_HOW_TRAINING_RUNS,
-          outputs=("keypose_predictor",)),
+    # sample_average (the mean of K draws) and the chunk execution are deployment settings: no retraining
+    Stage("fit_keypose", stage_fit_keypose, inputs=(*_UPSTREAM, "keypose_predictor", "train"),
+          ignore=(*_HOW_TRAINING_RUNS, "keypose_predictor.head.sample_average"), outputs=("keypose_predictor",)),
     Stage("fit_trajectory", stage_fit_trajectory, inputs=(*_UPSTREAM, "trajectory", "train"),
-          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps"), outputs=("trajectory",)),  # chunk execution: deployment
+          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps", "trajectory.head.sample_average"), outputs=("trajectory",)),
     Stage("evaluate", stage_evaluate, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
           ignore=(*_HOW_TRAINING_RUNS, "evaluate.workers"), depends=("fit_keypose", "fit_trajectory"), outputs=("eval", "results.json")),
     Stage("report", stage_report, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
@@ -467,7 +468,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
                ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0),
-               ("trajectory", "clock_steps", 0))
+               ("trajectory", "clock_steps", 0), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:
@@ -479,10 +480,13 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
     if not decl.inputs:
         return None
     parts = {k: to_container(cfg[k]) if hasattr(cfg[k], "keys") else cfg[k] for k in decl.inputs}
-    for dotted in decl.ignore:
-        head, _, key = dotted.partition(".")
-        if isinstance(parts.get(head), dict):
-            parts[head].pop(key, None)
+    for dotted in decl.ignore:  # nested keys too (trajectory.head.sample_average)
+        head, *path, key = dotted.split(".")
+        node = parts.get(head)
+        for name in path:
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(key, None)
     if stage == "fit_trajectory" and cfg.trajectory.keypose == "none":
         parts.pop("keyposes")  # a flat policy trains without keypose labels
     if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:

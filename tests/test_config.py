@@ -218,3 +218,24 @@ def test_a_network_setting_added_later_keeps_older_runs_keys_at_its_default():
     smooth = load_config("configs/state/bikc_plus.yaml", ["trajectory.network.smooth_basis=4"])
     assert stage_key(smooth, "fit_trajectory") != stage_key(base, "fit_trajectory")
     assert stage_key(smooth, "fit_keypose") == stage_key(base, "fit_keypose")
+
+
+def test_the_mean_of_several_draws_is_a_deployment_setting_that_retrains_nothing():
+    """``head.sample_average`` changes how a trained head samples, not what it learns: any value keeps both
+    training stages' keys (the evaluation's changes), and runs made before the setting existed keep every key."""
+    from bikc.pipeline import stage_key
+
+    base = load_config("configs/state/bikc_plus.yaml")
+    avg = load_config("configs/state/bikc_plus.yaml", ["trajectory.head.sample_average=8", "keypose_predictor.head.sample_average=4"])
+    for stage in ("fit_keypose", "fit_trajectory"):
+        assert stage_key(avg, stage) == stage_key(base, stage)
+    assert stage_key(avg, "evaluate") != stage_key(base, "evaluate")
+    old = OmegaConf.to_container(base, resolve=True)
+    for section in ("keypose_predictor", "trajectory"):
+        old[section]["head"].pop("sample_average")
+    old = OmegaConf.create(old)
+    for stage in ("fit_keypose", "fit_trajectory", "evaluate", "report"):
+        assert stage_key(base, stage) == stage_key(old, stage)
+    # a nested ignore leaves its neighbours in the key
+    colder = load_config("configs/state/bikc_plus.yaml", ["trajectory.head.sample_temperature=0.5"])
+    assert stage_key(colder, "fit_trajectory") != stage_key(base, "fit_trajectory")
