@@ -140,8 +140,14 @@ class TrajectorySection:
     # The scripted experts follow a timetable that the observation does not show while an arm holds still;
     # 0: not given (the paper).
     clock_steps: int = 0
+    # Beyond the paper: train this many generators, member i with seed + 1000 i (member 0 in trajectory/, the
+    # others in trajectory/member-<i>/), and deploy them as one ensemble executing the mean of their chunks
+    # (as tools/eval.py --trajectory A --trajectory B). 1: one generator (the paper).
+    members: int = 1
 
     def __post_init__(self) -> None:
+        if self.members < 1:
+            raise ValueError(f"trajectory.members must be >= 1 (1: one generator, the paper), got {self.members}")
         if self.clock_steps < 0:
             raise ValueError(f"trajectory.clock_steps must be >= 0 (0: no sub-stage clock), got {self.clock_steps}")
         if self.max_steps is not None and self.max_steps < 1:

@@ -190,8 +190,18 @@ def stage_label(ctx: RunContext) -> None:
     atomic_write_text(ctx.run_dir / "label.json", json.dumps({"labels": str(path), **summary}, indent=2) + "\n")
 
 
-def _fit(ctx: RunContext, level: str) -> None:
-    """Train one level (``keypose_predictor`` or ``trajectory``); resume from its last checkpoint."""
+MEMBER_SEED_STRIDE = 1000  # trajectory.members: member i trains with seed + 1000 i
+
+
+def member_dir(run_dir: Path, member: int) -> Path:
+    """Where trajectory generator ``member`` of a run lives: trajectory/ for member 0 (every run has it),
+    trajectory/member-<i>/ for the others (trajectory.members > 1)."""
+    return run_dir / "trajectory" if member == 0 else run_dir / "trajectory" / f"member-{member}"
+
+
+def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
+    """Train one level (``keypose_predictor`` or ``trajectory``, or one member of an ensemble of
+    generators); resume from its last checkpoint."""
     import dataclasses
     import json
 
@@ -212,6 +222,8 @@ def _fit(ctx: RunContext, level: str) -> None:
     sec = section(cfg, level)
     train = section(cfg, "train")
     trajectory = level == "trajectory"
+    seed = cfg.seed + MEMBER_SEED_STRIDE * member
+    name = level if member == 0 else f"{level} member {member} (seed {seed})"
     labels = labels_name(cfg) if (not trajectory or sec.keypose != "none") else None
     encoder, encoder_cfg = ENCODERS.validate(sec.encoder, where=f"{level}.encoder")
     cameras = encoder.cls.cameras(encoder_cfg, list(cfg.task.cameras)) or None  # what the encoder reads
@@ -219,16 +231,16 @@ def _fit(ctx: RunContext, level: str) -> None:
         folder=str(ctx.dataset or dataset_dir(cfg)), mode=cls.data_mode, labels=labels, cameras=cameras,
         obs_horizon=sec.obs_horizon, horizon=sec.horizon if trajectory else DataSpec.horizon,
         use_object_state=sec.use_object_state, val_episodes=train.val_episodes, batch_size=train.batch_size,
-        num_workers=train.num_workers, shuffle_buffer=train.shuffle_buffer, seed=cfg.seed,
+        num_workers=train.num_workers, shuffle_buffer=train.shuffle_buffer, seed=seed,
         switch_eps=sec.switch_eps if trajectory else None, switch_pad=sec.switch_pad if trajectory else "label",
         switch_joints=sec.switch_joints if trajectory else "all",
     )
     threads = set_threads(train.threads)
     if train.accelerator == "cpu" or (train.accelerator == "auto" and not torch.cuda.is_available()):
-        log.info("%s: training on the CPU with %d torch threads", level, threads)
+        log.info("%s: training on the CPU with %d torch threads", name, threads)
         warn_if_cores_busy()
     tidy_lightning_logging()  # before Lightning's first message: each printed once
-    L.seed_everything(cfg.seed, workers=True)
+    L.seed_everything(seed, workers=True)
     dm = BikcDataModule(spec)
     dm.setup()
     obs_spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": spec.obs_horizon, "cameras": cameras or [],
@@ -239,7 +251,7 @@ def _fit(ctx: RunContext, level: str) -> None:
                                                "channels_last", "compile")}
     settings["max_steps"] = max_steps
     model = cls(dataclasses.asdict(sec), obs_spec, dm.stats, settings, plugins=list(cfg.plugins))
-    out = ctx.run_dir / level
+    out = member_dir(ctx.run_dir, member) if trajectory else ctx.run_dir / level
     last = out / "checkpoints" / "last.ckpt"
     if train.precision == "16-mixed" and (train.accelerator == "cpu" or not torch.cuda.is_available()):
         raise ConfigError("train.precision=16-mixed needs a CUDA GPU (float16 autocast); on a CPU use bf16-mixed or 32")
@@ -255,7 +267,7 @@ def _fit(ctx: RunContext, level: str) -> None:
             last.rename(aside)
             bests = sorted(last.parent.glob("best-*.ckpt"), key=lambda p: p.stat().st_mtime)
             resume = next((b for b in reversed(bests) if readable(b)), None)
-            log.warning("%s: last.ckpt is unreadable (kept as %s); %s", level, aside.name,
+            log.warning("%s: last.ckpt is unreadable (kept as %s); %s", name, aside.name,
                         f"resuming from {resume.name}" if resume else "starting this level again")
     trainer.fit(model, datamodule=dm, ckpt_path=str(resume) if resume else None, weights_only=True)
     if trainer.is_global_zero:
@@ -263,25 +275,47 @@ def _fit(ctx: RunContext, level: str) -> None:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     atomic_write_text(out / "fit.json", json.dumps({"steps": trainer.global_step, "metrics": metrics,
                                                      "best": trainer.checkpoint_callback.best_model_path}, indent=2) + "\n")
-    log.info("%s: %d steps; %s", level, trainer.global_step, {k: round(v, 4) for k, v in metrics.items() if k.startswith("val/")})
+    log.info("%s: %d steps; %s", name, trainer.global_step, {k: round(v, 4) for k, v in metrics.items() if k.startswith("val/")})
 
 
 def stage_fit_keypose(ctx: RunContext) -> None:
     _fit(ctx, "keypose_predictor")
 
 
+def _finished(out: Path, max_steps: int) -> bool:
+    """A level (or member) whose training ended: fit.json (written last) at max_steps, last.ckpt loading."""
+    import json
+
+    from bikc.policy.load import readable
+
+    try:
+        steps = json.loads((out / "fit.json").read_text()).get("steps")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return steps == max_steps and readable(out / "checkpoints" / "last.ckpt")
+
+
 def stage_fit_trajectory(ctx: RunContext) -> None:
-    _fit(ctx, "trajectory")
+    sec = section(ctx.cfg, "trajectory")
+    max_steps = sec.max_steps or section(ctx.cfg, "train").max_steps
+    for member in range(sec.members):
+        out = member_dir(ctx.run_dir, member)
+        if sec.members > 1 and _finished(out, max_steps):  # an interrupted ensemble: the members it finished stay
+            log.info("trajectory member %d: trained before (%s); kept", member, out)
+            continue
+        _fit(ctx, "trajectory", member)
 
 
-def run_checkpoints(cfg: DictConfig, run_dir: Path) -> tuple[Path, Path | None]:
-    """The trajectory generator's and (hierarchical runs) the keypose predictor's checkpoint that
-    ``evaluate.checkpoint`` picks in a run folder."""
+def run_checkpoints(cfg: DictConfig, run_dir: Path) -> tuple[Path | list[Path], Path | None]:
+    """The trajectory generator's (with ``trajectory.members`` > 1, every member's, a list) and
+    (hierarchical runs) the keypose predictor's checkpoint that ``evaluate.checkpoint`` picks in a run folder."""
     from bikc.policy.load import find_checkpoint
 
     which = section(cfg, "evaluate").checkpoint
     kp = find_checkpoint(run_dir / "keypose_predictor", which) if cfg.trajectory.keypose != "none" else None
-    return find_checkpoint(run_dir / "trajectory", which), kp
+    members = section(cfg, "trajectory").members
+    generators = [find_checkpoint(member_dir(run_dir, i), which) for i in range(members)]
+    return (generators[0] if members == 1 else generators), kp
 
 
 def run_policy(run_dir: str | Path, overrides: Sequence[str] = ()) -> tuple[DictConfig, Any]:
@@ -468,7 +502,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
                ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0),
-               ("trajectory", "clock_steps", 0), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1))
+               ("trajectory", "clock_steps", 0), ("trajectory", "members", 1), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:
@@ -530,8 +564,10 @@ def _unreadable_output(run_dir: Path, stage: str) -> Path | None:
     level = {"fit_keypose": "keypose_predictor", "fit_trajectory": "trajectory"}.get(stage)
     if level is None:
         return None
-    last = run_dir / level / "checkpoints" / "last.ckpt"
-    return last if last.is_file() and not readable(last) else None
+    lasts = [run_dir / level / "checkpoints" / "last.ckpt"]
+    if level == "trajectory":  # every member of an ensemble (trajectory.members > 1)
+        lasts += sorted((run_dir / level).glob("member-*/checkpoints/last.ckpt"))
+    return next((last for last in lasts if last.is_file() and not readable(last)), None)
 
 
 def _move_aside(run_dir: Path, stage: str) -> list[str]:

@@ -117,6 +117,8 @@ def test_cross_field_checks():
         load_config(MAIN, ["stages=[label, record]"])
     with pytest.raises(ConfigError, match="has no fit_keypose stage"):
         load_config(MAIN, ["trajectory.keypose=none"])
+    with pytest.raises(ConfigError, match=r"trajectory.members must be >= 1 \(1: one generator"):
+        load_config(MAIN, ["trajectory.members=0"])
 
 
 def test_data_dart_task_resolves_to_each_tasks_choice(tmp_path):

@@ -232,6 +232,51 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert (tmp_path / "cmp" / "table.md").is_file() and (tmp_path / "cmp" / "table_transfer_cube.png").stat().st_size > 1000
 
 
+def test_a_run_with_several_generator_members_trains_each_with_its_own_seed_and_deploys_their_ensemble(tmp_path):
+    """trajectory.members=2: member 0 in trajectory/, member 1 in trajectory/member-1/ (seed + 1000), both
+    evaluated as one ensemble by the evaluate stage, tools/eval.py --run and the gymnasium wrapper;
+    trajectory.members=1 at evaluation deploys member 0 alone."""
+    import torch
+
+    common = ("--config", "configs/bikc_plus.yaml", f"run.root={tmp_path / 'runs'}", f"data.root={tmp_path / 'data'}",
+              "run.name=ens", "data.episodes=3", "data.workers=1", *TINY_STATE, "keypose_predictor.max_steps=2",
+              "train.threads=1", "evaluate.videos=0", "trajectory.members=2")
+    out = fit(*common)
+    assert out.returncode == 0, out.stderr[-3000:]
+    run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "ens"
+    assert "trajectory member 1 (seed 1000): 3 steps" in out.stderr
+    ckpts = [run / "trajectory" / "checkpoints" / "last.ckpt", run / "trajectory" / "member-1" / "checkpoints" / "last.ckpt"]
+    weights = [torch.load(c, map_location="cpu", weights_only=True)["state_dict"] for c in ckpts]
+    shared = [k for k, v in weights[0].items() if v.dtype.is_floating_point and v.ndim == 2]
+    assert shared and any(not torch.equal(weights[0][k], weights[1][k]) for k in shared)  # two seeds, two networks
+    res = json.loads((run / "results.json").read_text())
+    assert res["checkpoints"]["trajectory"] == [str(c) for c in ckpts] and res["aggregate"]["rollouts"] == 2
+
+    out = fit(*common)  # done: nothing is trained again
+    assert out.returncode == 0 and "stage fit_trajectory: done with this config" in out.stderr, out.stderr[-3000:]
+    stamps = json.loads((run / "stages.json").read_text())
+    del stamps["fit_trajectory"]["finished"]  # as if killed after the last member: the members trained stay
+    (run / "stages.json").write_text(json.dumps(stamps))
+    mtimes = [c.stat().st_mtime_ns for c in ckpts]
+    out = fit(*common)
+    assert out.returncode == 0 and "stage fit_trajectory: resuming an interrupted run" in out.stderr, out.stderr[-3000:]
+    assert "trajectory member 1: trained before" in out.stderr and [c.stat().st_mtime_ns for c in ckpts] == mtimes
+    for members, expect in ((None, ckpts), ("1", ckpts[:1])):
+        extra = [] if members is None else [f"trajectory.members={members}"]
+        dest = tmp_path / f"ev{members}"
+        out = fit("--run", str(run), "evaluate.episodes=1", "evaluate.seed_set=tuning", *extra, "--out", str(dest), tool="eval.py")
+        assert out.returncode == 0, out.stderr[-3000:]
+        got = json.loads((dest / "results.json").read_text())["checkpoints"]["trajectory"]
+        assert (got if isinstance(got, list) else [got]) == [str(c) for c in expect]
+
+    from bikc.envs.gym import BikcPolicy
+    from bikc.policy.ensemble import GeneratorEnsemble
+
+    assert isinstance(BikcPolicy.from_run(run).policy.generator, GeneratorEnsemble)
+    ckpts[1].unlink()  # a member missing: a clear error naming its folder
+    out = fit("--run", str(run), "evaluate.episodes=1", "--out", str(tmp_path / "evx"), tool="eval.py")
+    assert out.returncode != 0 and "member-1" in out.stderr and "Traceback" not in out.stderr, out.stderr[-2000:]
+
 @pytest.mark.slow
 def test_end_to_end_tiny_image_config(tmp_path):
     """Images from the top camera at 32x40, a narrow ResNet-18, one short epoch, 2 rollouts."""

@@ -29,8 +29,8 @@ def main() -> int:
     p.add_argument("--run", type=Path, help="a run folder (its config.yaml and checkpoints)")
     p.add_argument("--config", type=Path, help="a config (with --trajectory): task and evaluation settings")
     p.add_argument("--trajectory", type=Path, action="append", default=[],
-                   help="trajectory generator checkpoint (default: the run's); given twice or more, the generators are "
-                        "deployed as one ensemble, the mean of their chunks (beyond the paper)")
+                   help="trajectory generator checkpoint (default: the run's; all its members with trajectory.members > 1); "
+                        "given twice or more, the generators are deployed as one ensemble, the mean of their chunks (beyond the paper)")
     p.add_argument("--keypose", type=Path, help="keypose predictor checkpoint (hierarchical policies; default: the run's)")
     p.add_argument("--sampling", action="append", default=[], metavar="KEY=VALUE", help="trajectory head sampling setting (repeatable)")
     p.add_argument("--keypose-sampling", action="append", default=[], metavar="KEY=VALUE", help="keypose head sampling setting")
@@ -48,7 +48,7 @@ def main() -> int:
     from bikc.config import apply_overrides, load_config, raw_plugins, read_config
     from bikc.errors import BikcError
     from bikc.files import atomic_write_text
-    from bikc.pipeline import evaluate_run
+    from bikc.pipeline import evaluate_run, member_dir
     from bikc.plugins import load_plugins
     from bikc.policy.load import checkpoint_plugins, find_checkpoint
     from bikc.results import TABLE_NOTE, markdown_table
@@ -59,8 +59,10 @@ def main() -> int:
     traj, kp = args.trajectory, args.keypose
     if args.run is not None:
         # evaluate.checkpoint=best on the command line counts before the config is validated
-        which = OmegaConf.select(apply_overrides(read_config(config), overrides), "evaluate.checkpoint", default="last")
-        traj = traj or [find_checkpoint(args.run / "trajectory", which)]
+        raw = apply_overrides(read_config(config), overrides)
+        which = OmegaConf.select(raw, "evaluate.checkpoint", default="last")
+        members = OmegaConf.select(raw, "trajectory.members", default=1)  # > 1: the run's ensemble, every member
+        traj = traj or [find_checkpoint(member_dir(args.run, i), which) for i in range(int(members))]
         if kp is None and (args.run / "keypose_predictor").is_dir():
             kp = find_checkpoint(args.run / "keypose_predictor", which)
     if not traj:
