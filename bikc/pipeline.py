@@ -199,6 +199,13 @@ def member_dir(run_dir: Path, member: int) -> Path:
     return run_dir / "trajectory" if member == 0 else run_dir / "trajectory" / f"member-{member}"
 
 
+def member_checkpoints(run_dir: Path, members: int, which: str) -> list[Path]:
+    """The checkpoint ``which`` (last or best) of each of a run's ``members`` trajectory generators."""
+    from bikc.policy.load import find_checkpoint
+
+    return [find_checkpoint(member_dir(run_dir, i), which) for i in range(members)]
+
+
 def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
     """Train one level (``keypose_predictor`` or ``trajectory``, or one member of an ensemble of
     generators); resume from its last checkpoint."""
@@ -313,9 +320,8 @@ def run_checkpoints(cfg: DictConfig, run_dir: Path) -> tuple[Path | list[Path], 
 
     which = section(cfg, "evaluate").checkpoint
     kp = find_checkpoint(run_dir / "keypose_predictor", which) if cfg.trajectory.keypose != "none" else None
-    members = section(cfg, "trajectory").members
-    generators = [find_checkpoint(member_dir(run_dir, i), which) for i in range(members)]
-    return (generators[0] if members == 1 else generators), kp
+    generators = member_checkpoints(run_dir, section(cfg, "trajectory").members, which)
+    return (generators[0] if len(generators) == 1 else generators), kp
 
 
 def run_policy(run_dir: str | Path, overrides: Sequence[str] = ()) -> tuple[DictConfig, Any]:

@@ -48,7 +48,7 @@ def main() -> int:
     from bikc.config import apply_overrides, load_config, raw_plugins, read_config
     from bikc.errors import BikcError
     from bikc.files import atomic_write_text
-    from bikc.pipeline import evaluate_run, member_dir
+    from bikc.pipeline import evaluate_run, member_checkpoints
     from bikc.plugins import load_plugins
     from bikc.policy.load import checkpoint_plugins, find_checkpoint
     from bikc.results import TABLE_NOTE, markdown_table
@@ -62,7 +62,7 @@ def main() -> int:
         raw = apply_overrides(read_config(config), overrides)
         which = OmegaConf.select(raw, "evaluate.checkpoint", default="last")
         members = OmegaConf.select(raw, "trajectory.members", default=1)  # > 1: the run's ensemble, every member
-        traj = traj or [find_checkpoint(member_dir(args.run, i), which) for i in range(int(members))]
+        traj = traj or member_checkpoints(args.run, int(members), which)
         if kp is None and (args.run / "keypose_predictor").is_dir():
             kp = find_checkpoint(args.run / "keypose_predictor", which)
     if not traj:
