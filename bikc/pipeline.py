@@ -490,11 +490,13 @@ _UPSTREAM = ("seed", "task", "data", "keyposes")
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("record", stage_record),
     Stage("label", stage_label),
-    # sample_average (the mean of K draws) and the chunk execution are deployment settings: no retraining
+    # sample_average (the mean of K draws) and the chunk execution are deployment settings: no retraining;
+    # trajectory.members neither: a larger ensemble trains only the members it lacks (_missing_members)
     Stage("fit_keypose", stage_fit_keypose, inputs=(*_UPSTREAM, "keypose_predictor", "train"),
           ignore=(*_HOW_TRAINING_RUNS, "keypose_predictor.head.sample_average"), outputs=("keypose_predictor",)),
     Stage("fit_trajectory", stage_fit_trajectory, inputs=(*_UPSTREAM, "trajectory", "train"),
-          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps", "trajectory.head.sample_average"), outputs=("trajectory",)),
+          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps", "trajectory.head.sample_average", "trajectory.members"),
+          outputs=("trajectory",)),
     Stage("evaluate", stage_evaluate, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
           ignore=(*_HOW_TRAINING_RUNS, "evaluate.workers"), depends=("fit_keypose", "fit_trajectory"), outputs=("eval", "results.json")),
     Stage("report", stage_report, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
@@ -563,17 +565,26 @@ def _write_stamps(run_dir: Path, stamps: dict[str, dict]) -> None:
     atomic_write_text(run_dir / "stages.json", json.dumps(stamps, indent=2) + "\n")
 
 
-def _unreadable_output(run_dir: Path, stage: str) -> Path | None:
-    """A fit stage's final checkpoint when it exists but does not load (else None)."""
+def _unreadable_output(cfg: DictConfig, run_dir: Path, stage: str) -> Path | None:
+    """A fit stage's final checkpoint (each member's, for the generator) that exists but does not load (else None)."""
     from bikc.policy.load import readable
 
-    level = {"fit_keypose": "keypose_predictor", "fit_trajectory": "trajectory"}.get(stage)
-    if level is None:
+    if stage == "fit_keypose":
+        lasts = [run_dir / "keypose_predictor" / "checkpoints" / "last.ckpt"]
+    elif stage == "fit_trajectory":  # every member of an ensemble (trajectory.members > 1)
+        lasts = [member_dir(run_dir, i) / "checkpoints" / "last.ckpt" for i in range(section(cfg, "trajectory").members)]
+    else:
         return None
-    lasts = [run_dir / level / "checkpoints" / "last.ckpt"]
-    if level == "trajectory":  # every member of an ensemble (trajectory.members > 1)
-        lasts += sorted((run_dir / level).glob("member-*/checkpoints/last.ckpt"))
     return next((last for last in lasts if last.is_file() and not readable(last)), None)
+
+
+def _missing_members(cfg: DictConfig, run_dir: Path, stage: str) -> list[int]:
+    """The generator members a finished fit_trajectory lacks: the ensemble was made larger since (members 1..K-1)."""
+    if stage != "fit_trajectory":
+        return []
+    sec = section(cfg, "trajectory")
+    max_steps = sec.max_steps or section(cfg, "train").max_steps
+    return [i for i in range(1, sec.members) if not _finished(member_dir(run_dir, i), max_steps)]
 
 
 def _move_aside(run_dir: Path, stage: str) -> list[str]:
@@ -610,12 +621,15 @@ def run_stages(cfg: DictConfig, force: set[str] | None = None) -> Path:
         if key is not None and old is not None:
             finished = "finished" in old
             if old.get("key") == key and stage not in force and not upstream:
-                broken = _unreadable_output(run_dir, stage) if finished else None
-                if finished and broken is None:
+                broken = _unreadable_output(cfg, run_dir, stage) if finished else None
+                missing = _missing_members(cfg, run_dir, stage) if finished and broken is None else []
+                if finished and broken is None and not missing:
                     log.info("stage %s: done with this config (%s); skipping (--force %s to redo)", stage, old["finished"], stage)
                     continue
                 if broken is not None:
                     log.warning("stage %s: finished before, but %s is unreadable (truncated?); running it again", stage, broken)
+                if missing:
+                    log.info("stage %s: finished before with fewer members; training member(s) %s", stage, ", ".join(map(str, missing)))
                 log.info("stage %s: resuming an interrupted run with the same config", stage)
             else:
                 reason = "forced" if stage in force else f"{', '.join(upstream)} was redone" if upstream else "its config changed"

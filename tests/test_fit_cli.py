@@ -269,6 +269,17 @@ def test_a_run_with_several_generator_members_trains_each_with_its_own_seed_and_
         got = json.loads((dest / "results.json").read_text())["checkpoints"]["trajectory"]
         assert (got if isinstance(got, list) else [got]) == [str(c) for c in expect]
 
+    out = fit(*common[:-1], "trajectory.members=3")  # a larger ensemble trains only the member it lacks
+    assert out.returncode == 0 and "training member(s) 2" in out.stderr, out.stderr[-3000:]
+    assert "trajectory member 1: trained before" in out.stderr and [c.stat().st_mtime_ns for c in ckpts] == mtimes
+    third = run / "trajectory" / "member-2" / "checkpoints" / "last.ckpt"
+    got = json.loads((run / "results.json").read_text())["checkpoints"]["trajectory"]
+    assert third.is_file() and got == [str(c) for c in (*ckpts, third)]
+    out = fit(*common)  # and a smaller one trains nothing: only the evaluation changes
+    assert out.returncode == 0 and "stage fit_trajectory: done with this config" in out.stderr, out.stderr[-3000:]
+    assert "stage evaluate: redoing it" in out.stderr and third.is_file()
+    assert json.loads((run / "results.json").read_text())["checkpoints"]["trajectory"] == [str(c) for c in ckpts]
+
     from bikc.envs.gym import BikcPolicy
     from bikc.policy.ensemble import GeneratorEnsemble
 
