@@ -280,6 +280,12 @@ def test_a_run_with_several_generator_members_trains_each_with_its_own_seed_and_
     assert "stage evaluate: redoing it" in out.stderr and third.is_file()
     assert json.loads((run / "results.json").read_text())["checkpoints"]["trajectory"] == [str(c) for c in ckpts]
 
+    out = fit("--run", str(run), "--member", "1", "--draws", "2", tool="diagnose.py")  # one member's diagnostics
+    assert out.returncode == 0 and "trajectory generator (member 1 of 2," in out.stdout, out.stderr[-3000:]
+    assert json.loads((run / "diagnose_member-1.json").read_text())["member"] == 1
+    out = fit("--run", str(run), "--member", "2", tool="diagnose.py")
+    assert out.returncode != 0 and "trajectory.members=2" in out.stderr and "Traceback" not in out.stderr, out.stderr[-2000:]
+
     from bikc.envs.gym import BikcPolicy
     from bikc.policy.ensemble import GeneratorEnsemble
 

@@ -36,6 +36,8 @@ def main() -> int:
     p.add_argument("--early", type=int, default=5, help="'fires early' means within this many steps of a sub-stage's start")
     p.add_argument("--split", choices=["val", "train"], default="val",
                    help="diagnose on the held-out episodes (default) or on the training episodes (over-fitting shows as a gap)")
+    p.add_argument("--member", type=int, default=0,
+                   help="which trajectory generator of a trajectory.members run to look at (default 0, trajectory/)")
     p.add_argument("--json", type=Path, help="also write the figures as JSON here (default <run>/diagnose.json)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides (evaluate.eps, evaluate.checkpoint, ...)")
     args = p.parse_args()
@@ -46,7 +48,7 @@ def main() -> int:
     from bikc.data.sidecar import read_sidecar
     from bikc.diagnose import action_step, keypose_diagnostics, label_replay, trajectory_diagnostics
     from bikc.errors import BikcError
-    from bikc.pipeline import dataset_dir, labels_name
+    from bikc.pipeline import dataset_dir, labels_name, member_dir
     from bikc.plugins import load_plugins
     from bikc.policy.load import checkpoint_plugins, find_checkpoint, load_module
 
@@ -56,16 +58,19 @@ def main() -> int:
     modules, dirs = raw_plugins(config, args.overrides)
     cfg = load_config(config, args.overrides)
     ev = section(cfg, "evaluate")
+    members = section(cfg, "trajectory").members
+    if not 0 <= args.member < members:
+        raise BikcError(f"--member {args.member}: {args.run} has trajectory.members={members} (members 0..{members - 1})")
 
-    def trained(level: str):
+    def trained(folder: Path):
         try:
-            return find_checkpoint(args.run / level, ev.checkpoint)
+            return find_checkpoint(folder, ev.checkpoint)
         except BikcError:
-            print(f"{level}: not trained in this run (no checkpoint); skipped")
+            print(f"{folder.relative_to(args.run)}: not trained in this run (no checkpoint); skipped")
             return None
 
-    traj_ckpt = trained("trajectory")
-    kp_ckpt = trained("keypose_predictor") if cfg.trajectory.keypose != "none" else None
+    traj_ckpt = trained(member_dir(args.run, args.member))
+    kp_ckpt = trained(args.run / "keypose_predictor") if cfg.trajectory.keypose != "none" else None
     if traj_ckpt is None and kp_ckpt is None:
         raise BikcError(f"{args.run} has no trained model yet (run tools/fit.py first)")
     ckpts = [c for c in (traj_ckpt, kp_ckpt) if c is not None]
@@ -77,7 +82,7 @@ def main() -> int:
     sidecar = labels_name(cfg)
     labels = read_sidecar(folder, sidecar)["episodes"] if sidecar else None
     eps = ev.eps
-    report: dict = {"run": str(args.run), "split": args.split, "episodes": chosen, "eps": eps}
+    report: dict = {"run": str(args.run), "member": args.member, "split": args.split, "episodes": chosen, "eps": eps}
     what = "held-out" if args.split == "val" else "training"
     print(f"run {args.run}: {len(held_out)} {what} episodes, every {args.stride}th step, eps {eps}")
     if kp_ckpt is not None:
@@ -108,7 +113,8 @@ def main() -> int:
                                     stride=args.stride)
         report["trajectory"] = td
         r, d = td["random"], td.get("deterministic")
-        print("trajectory generator (against the demonstrated chunks):")
+        which = f" member {args.member} of {members}," if members > 1 else ""
+        print(f"trajectory generator ({which} against the demonstrated chunks):".replace("( ", "("))
         print(f"  random chunks         action MSE {r['action_mse']:.5f}   |first action error| {r['first_action_abs']:.4f}"
               f"   spread (std) {r['spread_std']:.4f}")
         print(f"  roughness: |a_(i+1) - a_i| within a random chunk {r['step_abs']:.4f} rad, within the demonstrated "
@@ -129,7 +135,8 @@ def main() -> int:
               f"never in {lr['never_fires']}; median (fire step - keypose step) {lr['fire_minus_keypose_step_median']}")
         print(f"  median (fire step - keypose step) per keypose: {lr['fire_minus_keypose_step_by_keypose']}")
         print(f"  keyposes per episode: {lr['keyposes_per_episode']}")
-    out = args.json or args.run / ("diagnose.json" if args.split == "val" else "diagnose_train.json")
+    stem = "diagnose" + ("" if args.split == "val" else "_train") + (f"_member-{args.member}" if args.member else "")
+    out = args.json or args.run / f"{stem}.json"
     out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"figures: {out}")
     return 0
