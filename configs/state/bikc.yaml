@@ -1,7 +1,8 @@
 # BiKC (the paper's predecessor): union merging of keyposes and a regression keypose predictor,
 # with the keypose-conditioned consistency trajectory generator; low-dim observations,
-# sized for a 2-core CPU: joint state + object poses, MLP networks; the generator and the keypose gap as in
-# state/bikc_plus.yaml, so that the two differ only in merging and the keypose head (set here).
+# sized for a 2-core CPU: joint state + object poses, MLP networks; the generator recipe and the keypose gap as
+# in state/bikc_plus.yaml, so that the two differ only in merging and the keypose head (set here), but the
+# generator 512 x 3 wide, the width BiKC was measured at (BiKC+'s 1024 x 3 is not measured for BiKC yet).
 base: bikc_plus.yaml
 method: bikc
 keyposes:
@@ -9,3 +10,5 @@ keyposes:
 keypose_predictor:
   network: {name: mlp, hidden_dims: [256, 256, 256], step_embed_dim: 64, conditioning: concat, input_gain: false}
   head: {name: regression}   # BiKC: a deterministic keypose predictor
+trajectory:
+  network: {hidden_dims: [512, 512, 512]}

@@ -1,4 +1,4 @@
-# BiKC+ on low-dim observations, sized for a 2-core CPU (about 12 minutes a task here). Same algorithm as
+# BiKC+ on low-dim observations, sized for a 2-core CPU (about 20-30 minutes a task here). Same algorithm as
 # configs/bikc_plus.yaml (Algorithm 1 with the paper's random one-step sampling and eps = 0.06); deliberate
 # differences from the paper's image settings, each measured (README, "Results on this machine"): joint
 # state + object poses instead of the top camera (no rendering at all), MLP networks with a noise-level
@@ -70,8 +70,11 @@ trajectory:
   max_steps: 20000
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
   # input_gain and 20000 steps: the generator tracks the predicted keyposes closely enough for eps = 0.06
-  # (the grasp keypose reached in 99 of 100 tuning rollouts, 54 with the plain MLP at 6000 steps)
-  network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64, conditioning: concat, input_gain: true}
+  # (the grasp keypose reached in 99 of 100 tuning rollouts, 54 with the plain MLP at 6000 steps).
+  # 1024 x 3 (2.8 M parameters; 13-20 minutes to train here, 7 at 512 x 3): measured on the tuning seeds, 300
+  # rollouts a training seed, the same keypose predictor per seed: Transfer 59.7 -> 81.5 (seeds 0-4),
+  # Insertion 53.3 -> 71.1 (seeds 0-2). hidden_dims: [512, 512, 512] is the smaller generator of the earlier sweep.
+  network: {name: mlp, hidden_dims: [1024, 1024, 1024], step_embed_dim: 64, conditioning: concat, input_gain: true}
   # s0 = s1 = 10: a fixed discretization N = 11 instead of the paper's 10 -> 160 curriculum (a deliberate
   # deviation, measured: the demonstrations are near-deterministic, and a chain of 10 intervals keeps the
   # one-step samples far tighter than one of 160 at this budget; s1: 160 is the paper's).
