@@ -206,6 +206,11 @@ def member_checkpoints(run_dir: Path, members: int, which: str) -> list[Path]:
     return [find_checkpoint(member_dir(run_dir, i), which) for i in range(members)]
 
 
+def level_max_steps(cfg: DictConfig, level: str) -> int:
+    """How many steps a level trains: its own max_steps, else train.max_steps."""
+    return section(cfg, level).max_steps or section(cfg, "train").max_steps
+
+
 def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
     """Train one level (``keypose_predictor`` or ``trajectory``, or one member of an ensemble of
     generators); resume from its last checkpoint."""
@@ -252,7 +257,7 @@ def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
     dm.setup()
     obs_spec = {"state_dim": dm.meta["state_dim"], "obs_horizon": spec.obs_horizon, "cameras": cameras or [],
                 "image_shape": tuple(dm.meta["image_shape"])}
-    max_steps = sec.max_steps or train.max_steps
+    max_steps = level_max_steps(ctx.cfg, level)
     # what the module's optimizer and schedule read (the checkpoint keeps them as its hyper-parameters)
     settings = {k: getattr(train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "state_noise",
                                                "channels_last", "compile")}
@@ -304,7 +309,7 @@ def _finished(out: Path, max_steps: int) -> bool:
 
 def stage_fit_trajectory(ctx: RunContext) -> None:
     sec = section(ctx.cfg, "trajectory")
-    max_steps = sec.max_steps or section(ctx.cfg, "train").max_steps
+    max_steps = level_max_steps(ctx.cfg, "trajectory")
     for member in range(sec.members):
         out = member_dir(ctx.run_dir, member)
         if sec.members > 1 and _finished(out, max_steps):  # an interrupted ensemble: the members it finished stay
@@ -582,9 +587,8 @@ def _missing_members(cfg: DictConfig, run_dir: Path, stage: str) -> list[int]:
     """The generator members a finished fit_trajectory lacks: the ensemble was made larger since (members 1..K-1)."""
     if stage != "fit_trajectory":
         return []
-    sec = section(cfg, "trajectory")
-    max_steps = sec.max_steps or section(cfg, "train").max_steps
-    return [i for i in range(1, sec.members) if not _finished(member_dir(run_dir, i), max_steps)]
+    max_steps = level_max_steps(cfg, "trajectory")
+    return [i for i in range(1, section(cfg, "trajectory").members) if not _finished(member_dir(run_dir, i), max_steps)]
 
 
 def _move_aside(run_dir: Path, stage: str) -> list[str]:

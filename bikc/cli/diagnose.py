@@ -113,8 +113,8 @@ def main() -> int:
                                     stride=args.stride)
         report["trajectory"] = td
         r, d = td["random"], td.get("deterministic")
-        which = f" member {args.member} of {members}," if members > 1 else ""
-        print(f"trajectory generator ({which} against the demonstrated chunks):".replace("( ", "("))
+        which = f"member {args.member} of {members}, " if members > 1 else ""
+        print(f"trajectory generator ({which}against the demonstrated chunks):")
         print(f"  random chunks         action MSE {r['action_mse']:.5f}   |first action error| {r['first_action_abs']:.4f}"
               f"   spread (std) {r['spread_std']:.4f}")
         print(f"  roughness: |a_(i+1) - a_i| within a random chunk {r['step_abs']:.4f} rad, within the demonstrated "
