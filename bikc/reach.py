@@ -11,16 +11,22 @@ from bikc.robot import ARM
 REACH_JOINTS = ("all", "arm")
 
 
+def arm_distances(qpos: np.ndarray, keypose: np.ndarray, joints: str = "all") -> tuple[np.ndarray, np.ndarray]:
+    """(B,) L2 of the left and of the right arm from the keypose, over an arm's 7 values ("all") or its 6
+    arm joints ("arm"): what the reach test compares with eps."""
+    if joints not in REACH_JOINTS:
+        raise ValueError(f"reach joints must be one of {list(REACH_JOINTS)}, got '{joints}'")
+    n = ARM if joints == "all" else ARM - 1  # the gripper is the last value of each arm
+    return (np.linalg.norm(qpos[:, :n] - keypose[:, :n], axis=1),
+            np.linalg.norm(qpos[:, ARM:ARM + n] - keypose[:, ARM:ARM + n], axis=1))
+
+
 def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,
                     coordination_norm: str = "per_arm", joints: str = "all") -> np.ndarray:
     """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below
     eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps). ``joints``: the
     L2 over an arm's 7 values ("all") or over its 6 arm joints without the gripper ("arm")."""
-    if joints not in REACH_JOINTS:
-        raise ValueError(f"reach joints must be one of {list(REACH_JOINTS)}, got '{joints}'")
-    n = ARM if joints == "all" else ARM - 1  # the gripper is the last value of each arm
-    d_left = np.linalg.norm(qpos[:, :n] - keypose[:, :n], axis=1)
-    d_right = np.linalg.norm(qpos[:, ARM:ARM + n] - keypose[:, ARM:ARM + n], axis=1)
+    d_left, d_right = arm_distances(qpos, keypose, joints)
     if coordination_norm == "joint":
         both = np.hypot(d_left, d_right) < eps
     else:

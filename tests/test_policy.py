@@ -176,6 +176,28 @@ def test_switching_in_coordination_waits_for_both_arms():
     assert info["keyposes_predicted"] == 2 and info["keyposes_reached"] == 1 and info["events"][0]["reached_at"] == 2
 
 
+def test_each_keypose_event_keeps_each_arms_closest_approach():
+    pol, pred, gen = hierarchical([1, 0, 0, 0], n=1)  # keypose 1 (all values 1.0) in coordination mode
+    pol.act(obs(np.zeros((1, 14)), 0))
+    assert "closest" not in pol.episode_info(0)["events"][0]  # nothing observed yet under this target
+    path = [(0.9, 0.5), (0.97, 0.8), (0.95, 0.99)]  # (left, right) joint values: the left arm passes by, then backs off
+    for t, (left, right) in enumerate(path, start=1):
+        q = np.zeros((1, 14))
+        q[0, :7], q[0, 7:] = left, right
+        pol.act(obs(q, t))
+    info = pol.episode_info(0)
+    assert info["keyposes_reached"] == 0  # never both arms within eps at once
+    closest = info["events"][0]["closest"]
+    assert closest == pytest.approx([0.03 * np.sqrt(7), 0.01 * np.sqrt(7)], abs=1e-4)  # each arm's own best step
+    q = np.ones((1, 14))  # both arms on keypose 1: reached; keypose 2's event starts its own record
+    pol.act(obs(q, 4))
+    info = pol.episode_info(0)
+    assert info["events"][0]["closest"] == [0.0, 0.0] and info["events"][0]["reached_at"] == 4
+    assert "closest" not in info["events"][1]
+    pol.act(obs(q, 5))
+    assert pol.episode_info(0)["events"][1]["closest"] == pytest.approx([np.sqrt(7), np.sqrt(7)], abs=1e-4)
+
+
 def test_switching_out_of_coordination_takes_either_arm():
     pol, pred, gen = hierarchical([0, 0, 0, 0], n=1)
     pol.act(obs(np.zeros((1, 14)), 0))

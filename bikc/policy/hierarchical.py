@@ -24,7 +24,9 @@ paper, ``execution: temporal_ensemble`` generates a chunk at every step and exec
 every chunk's action for the current step (ACT's temporal ensembling, weights exp(-m i), i = 0 the
 oldest), over the chunks generated since the last switch only: each one-step draw carries its own noise,
 and the mean of up to H_a draws is smoother (with ``repredict: chunk`` the keypose is then redrawn at every
-step, since every step starts a chunk). Every env keeps its own keyposes and queue.
+step, since every step starts a chunk). Every env keeps its own keyposes and queue, and each keypose event
+records the closest each arm came to that keypose (``closest``, by the reach test's L2; after a redraw, to
+the latest draw).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import torch
 
 from bikc.config import EvaluateSection, TrajectorySection
 from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, ensemble_action, history_for
-from bikc.reach import keypose_reached  # noqa: F401  - re-exported
+from bikc.reach import arm_distances, keypose_reached
 from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
 _EV = EvaluateSection  # the defaults below are the evaluate section's (one place)
@@ -142,6 +144,7 @@ class HierarchicalPolicy(PolicyBase):
         ref = qpos if self.reach_on == "qpos" else self.last_action
         reached = active & self.started & keypose_reached(ref, self.k_nxt, self.m_nxt, self.eps, self.coordination_norm,
                                                                    self.reach_joints)
+        self._note_closest(active & self.started, *arm_distances(ref, self.k_nxt, self.reach_joints))
         for i in np.flatnonzero(reached):
             self.events[i][-1]["reached_at"] = int(t[i])
         self.k_cur[reached] = self.k_nxt[reached]
@@ -163,6 +166,15 @@ class HierarchicalPolicy(PolicyBase):
         out = self._pop(active)
         self.last_action[active] = out[active]
         return out
+
+    def _note_closest(self, rows: np.ndarray, d_left: np.ndarray, d_right: np.ndarray) -> None:
+        """Keep, in each env's current keypose event, the closest each arm has come to that keypose so far
+        (the reach test's L2, ``closest: [left, right]``): a rollout that never reaches a keypose shows here
+        whether it passed just outside eps or stopped far from it."""
+        for i in np.flatnonzero(rows):
+            event = self.events[i][-1]
+            old = event.get("closest", (np.inf, np.inf))
+            event["closest"] = [round(min(float(old[0]), float(d_left[i])), 4), round(min(float(old[1]), float(d_right[i])), 4)]
 
     def episode_info(self, i: int) -> dict[str, Any]:
         ev = self.events[i]
