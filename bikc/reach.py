@@ -26,7 +26,12 @@ def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndar
     """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below
     eps with ``coordination_norm='joint'``) or Phi_2 (otherwise: either arm within eps). ``joints``: the
     L2 over an arm's 7 values ("all") or over its 6 arm joints without the gripper ("arm")."""
-    d_left, d_right = arm_distances(qpos, keypose, joints)
+    return reached_from_distances(*arm_distances(qpos, keypose, joints), coordination, eps, coordination_norm)
+
+
+def reached_from_distances(d_left: np.ndarray, d_right: np.ndarray, coordination: np.ndarray, eps: float,
+                           coordination_norm: str = "per_arm") -> np.ndarray:
+    """``keypose_reached`` from the arms' distances (``arm_distances``), for a caller that needs them too."""
     if coordination_norm == "joint":
         both = np.hypot(d_left, d_right) < eps
     else:

@@ -40,7 +40,7 @@ import torch
 
 from bikc.config import EvaluateSection, TrajectorySection
 from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, ensemble_action, history_for
-from bikc.reach import arm_distances, keypose_reached
+from bikc.reach import arm_distances, keypose_reached, reached_from_distances  # noqa: F401  - keypose_reached re-exported
 from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
 _EV = EvaluateSection  # the defaults below are the evaluate section's (one place)
@@ -142,9 +142,9 @@ class HierarchicalPolicy(PolicyBase):
         new = active & ~self.started  # first step of an episode: k_0 is the start pose
         self.k_cur[new] = qpos[new]
         ref = qpos if self.reach_on == "qpos" else self.last_action
-        reached = active & self.started & keypose_reached(ref, self.k_nxt, self.m_nxt, self.eps, self.coordination_norm,
-                                                                   self.reach_joints)
-        self._note_closest(active & self.started, *arm_distances(ref, self.k_nxt, self.reach_joints))
+        d_left, d_right = arm_distances(ref, self.k_nxt, self.reach_joints)
+        reached = active & self.started & reached_from_distances(d_left, d_right, self.m_nxt, self.eps, self.coordination_norm)
+        self._note_closest(active & self.started, d_left, d_right)
         for i in np.flatnonzero(reached):
             self.events[i][-1]["reached_at"] = int(t[i])
         self.k_cur[reached] = self.k_nxt[reached]
