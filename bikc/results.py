@@ -42,13 +42,17 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+# the per-block figures that aggregate and seed_mean take the mean and std of
+SUMMARY_FIGURES = ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds", "action_step_rad", "drop_rate")
+
+
 def aggregate(blocks: Sequence[dict[str, Any]], stages: Sequence[str]) -> dict[str, Any]:
     """Mean and std over seed blocks of each block's summary figures; ``stages`` holds the cumulative
     rates (the paper's convention), ``conditional`` the rates given the previous stage."""
     out: dict[str, Any] = {"blocks": len(blocks), "rollouts": int(sum(b["n"] for b in blocks))}
     out["stages"] = {s: _mean_std([b["cumulative"][s] for b in blocks]) for s in stages}
     out["conditional"] = {s: _mean_std([b["conditional"][s] for b in blocks]) for s in stages}
-    for key in ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds", "action_step_rad"):
+    for key in SUMMARY_FIGURES:
         out[key] = _mean_std([b.get(key) for b in blocks])
     successes = int(sum(b["counts"][stages[-1]] for b in blocks)) if stages else 0
     out["successes"] = successes
@@ -176,7 +180,7 @@ def seed_mean(rows: Sequence[dict[str, Any]], method: str) -> dict[str, Any]:
     agg: dict[str, Any] = {"blocks": sum(a["blocks"] for a in aggs), "rollouts": sum(a["rollouts"] for a in aggs)}
     for group in ("stages", "conditional"):
         agg[group] = {s: _mean_std([a[group][s]["mean"] for a in aggs]) for s in stages}
-    for key in ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds", "action_step_rad"):
+    for key in SUMMARY_FIGURES:
         agg[key] = _mean_std([a.get(key, {}).get("mean") for a in aggs])
     successes = sum(int(a.get("successes", round(a["overall"]["mean"] * a["rollouts"]))) for a in aggs)
     agg["successes"] = successes
@@ -286,7 +290,7 @@ def log_video(writer, tag: str, video: Path, step: int, every: int = 4, size: in
 def log_evaluation(log_dir: Path, results: dict[str, Any], step: int, hparams: dict[str, Any] | None = None) -> None:
     """Evaluation scalars under the same tags for every method, so runs overlay in TensorBoard:
     ``eval/success/<stage>``, ``eval/success/overall``, ``eval/latency_ms``, ``eval/duration_s``,
-    ``eval/action_step_rad``; one event file in ``log_dir`` (an earlier evaluation's is replaced)."""
+    ``eval/action_step_rad``, ``eval/drop_rate``; one event file in ``log_dir`` (an earlier evaluation's is replaced)."""
 
     a = results["aggregate"]
     writer = fresh_writer(log_dir)
@@ -295,7 +299,7 @@ def log_evaluation(log_dir: Path, results: dict[str, Any], step: int, hparams: d
             writer.add_scalar(f"eval/success/{s}", a["stages"][s]["mean"], step)
             writer.add_scalar(f"eval/success_conditional/{s}", a["conditional"][s]["mean"], step)
         writer.add_scalar("eval/success/overall", a["overall"]["mean"], step)
-        for key in ("latency_ms", "duration_s", "action_step_rad"):
+        for key in ("latency_ms", "duration_s", "action_step_rad", "drop_rate"):
             if a.get(key, {}).get("mean") is not None:
                 writer.add_scalar(f"eval/{key}", a[key]["mean"], step)
         for e in results["episodes"]:

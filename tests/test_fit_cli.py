@@ -213,6 +213,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert ev["aggregate"]["rollouts"] == 1 and "| bikc_plus [tuning seeds] |" in out.stdout
     assert 900_000_000 <= ev["episodes"][0]["seed"] < 1_000_000_000 and ev["evaluate"]["repredict"] == "chunk"
     assert ev["episodes"][0]["action_step_rad"] > 0 and ev["aggregate"]["action_step_rad"]["mean"] > 0
+    assert isinstance(ev["episodes"][0]["drops"], list) and 0 <= ev["aggregate"]["drop_rate"]["mean"] <= 1
     out = fit("--run", str(run), "--draws", "2", "--stride", "50", tool="diagnose.py")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "keypose predictor (left / right arm" in out.stdout and "trajectory generator" in out.stdout

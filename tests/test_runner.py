@@ -73,3 +73,49 @@ def test_bad_chunk_shape_is_reported():
     spec = RolloutSpec(task={**TASK, "cameras": []}, seeds=[1_000_000_000], max_steps=5)
     with pytest.raises(ValueError, match=r"must return \(B=1, 14\)"):
         evaluate(BadShapePolicy(), spec)
+
+
+def test_object_drops_need_a_sustained_lift_and_a_landing():
+    from bikc.envs.metrics import object_drops
+
+    h = np.zeros((40, 2))
+    h[5:7, 0] = 0.05  # up for 2 steps only: not lifted
+    h[10:20, 1] = 0.10  # lifted, lands at step 20
+    h[25:30, 1] = 0.10
+    h[30:, 1] = 0.02  # comes down to 2 cm above its start: not back down
+    assert object_drops(h) == [(1, 20)]
+    assert object_drops(h, min_steps=2) == [(0, 7), (1, 20)]
+    h[35:, 1] = 0.005
+    assert object_drops(h) == [(1, 20), (1, 35)]
+    with pytest.raises(ValueError, match="steps, objects"):
+        object_drops(np.zeros(5))
+
+
+class ExpertThenLetGo(ExpertPolicy):
+    """The scripted expert, opening both grippers from step ``release`` on."""
+
+    def __init__(self, task, release=10_000):
+        super().__init__(task)
+        self.release = release
+
+    def __getstate__(self):  # the rollout workers get the policy pickled
+        return {**super().__getstate__(), "release": self.release}
+
+    def act(self, obs):
+        out = super().act(obs)
+        late = np.asarray(obs["t"]) >= self.release
+        out[np.ix_(late, [6, 13])] = 1.0
+        return out
+
+
+@pytest.mark.slow
+def test_a_cube_let_go_in_the_air_is_a_drop_and_the_experts_is_not():
+    task = {**TASK, "cameras": []}
+    spec = RolloutSpec(task=task, seeds=[1_000_000_003], workers=1, max_steps=260)
+    held = evaluate(ExpertThenLetGo(task), spec)
+    assert held["episodes"][0]["drops"] == [] and held["summary"]["drop_rate"] == 0.0
+    assert held["episodes"][0]["reached"][:2] == [True, True]  # lifted by step 260
+    out = evaluate(ExpertThenLetGo(task, release=200), spec)
+    drops = out["episodes"][0]["drops"]
+    assert [d["object"] for d in drops] == ["box"] and 200 < drops[0]["t"] < 260
+    assert out["summary"]["drop_rate"] == 1.0

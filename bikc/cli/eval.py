@@ -87,7 +87,8 @@ def main() -> int:
     print(f"results: {out / 'results.json'}")
     agg = results["aggregate"]
     print(json.dumps({"overall": agg["overall"]["mean"], "latency_ms": agg["latency_ms"]["mean"],
-                      "action_step_rad": agg.get("action_step_rad", {}).get("mean")}))
+                      "action_step_rad": agg.get("action_step_rad", {}).get("mean"),
+                      "drop_rate": agg.get("drop_rate", {}).get("mean")}))
     return 0
 
 cli = console_script(main)

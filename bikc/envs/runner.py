@@ -18,7 +18,8 @@ Seeds are split over worker processes started with the spawn method; each builds
 context and runs its seeds in batches. The result has per-stage success (conditional and cumulative),
 episode durations (steps, seconds of sim time, wall seconds), policy latency, how much the executed arm
 actions change from one step to the next (``action_step_rad``: a rough, shaking policy shows here before
-it shows in the success rate), and optional MP4 videos of the first rollouts.
+it shows in the success rate), which lifted objects came back down (``drops``, ``drop_rate``: a
+peg shaken out of a gripper shows here, not as a stage), and optional MP4 videos of the first rollouts.
 """
 
 from __future__ import annotations
@@ -88,11 +89,24 @@ def _write_video(path: Path, frames: list[np.ndarray]) -> None:
     tmp.replace(path)
 
 
+def object_names(env: Any, obs: dict[str, Any]) -> list[str]:
+    """The task's objects whose heights the runner follows: one per 7-value pose (position + quaternion) in
+    the observed object state, named after ``env.object_bodies`` where it lists one per pose."""
+    state = np.asarray(obs.get("object_state", ()))
+    n = state.size // 7 if state.ndim == 1 and state.size % 7 == 0 else 0
+    names = list(getattr(env, "object_bodies", ()))
+    return names if len(names) == n else [f"object_{k}" for k in range(n)]
+
+
+def _heights(obs: dict[str, Any], n: int) -> np.ndarray:
+    return np.asarray(obs["object_state"], dtype=np.float64)[2 : 7 * n : 7] if n else np.zeros(0)
+
+
 def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpec, video_seeds: set[int]) -> tuple[list[dict], list[float]]:
     """Roll out ``len(seeds)`` episodes in lockstep on ``envs[: len(seeds)]``."""
     from dm_control.rl.control import PhysicsError
 
-    from bikc.envs.metrics import episode_stages
+    from bikc.envs.metrics import episode_stages, object_drops
 
     n = len(seeds)
     envs = envs[:n]
@@ -100,6 +114,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     min_steps = envs[0].cfg.stage_min_steps
     start = time.time()
     obs = [env.reset(s) for env, s in zip(envs, seeds, strict=True)]
+    objects = object_names(envs[0], obs[0])
+    heights: list[list[np.ndarray]] = [[_heights(o, len(objects))] for o in obs]
     policy.reset(n)
     flags: list[list[np.ndarray]] = [[] for _ in range(n)]
     done = np.zeros(n, dtype=bool)
@@ -149,6 +165,7 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
             prev_action[i] = action[i]
             t[i] += 1
             flags[i].append(obs[i]["stages"])
+            heights[i].append(_heights(obs[i], len(objects)))
             capture(i)
             last = np.asarray(flags[i])[:, -1]
             reached_last = spec.stop_on_success and first_sustained(last, min_steps) >= 0
@@ -182,6 +199,9 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                 "action_step_rad": float(step_sum[i] / (t[i] - 1)) if t[i] > 1 else None,
             }
         )
+        if objects:  # each lifted object that came back down to where it started: a drop, and the step it landed
+            results[-1]["drops"] = [{"object": objects[k], "t": t_}
+                                    for k, t_ in object_drops(np.asarray(heights[i]), min_steps)]
         if hasattr(policy, "episode_info"):
             results[-1]["policy"] = policy.episode_info(i)
         if hasattr(envs[i], "behaviour_mode"):  # multi-modal tasks: the mode this rollout took
@@ -276,6 +296,9 @@ def evaluate(policy: Policy, spec: RolloutSpec, advance: Callable[[int], Any] | 
             "duration_s": float(np.mean([e["duration_seconds"] for e in ok])) if ok else None,
             "latency_p50_ms": float(np.median(latencies)) if latencies else None,
             "action_step_rad": _mean_or_none([e.get("action_step_rad") for e in episodes]),
+            # the fraction of rollouts in which an object was lifted and came back down (None: no objects followed)
+            "drop_rate": (float(np.mean([bool(e["drops"]) for e in episodes]))
+                          if episodes and all("drops" in e for e in episodes) else None),
             "wall_seconds": time.time() - start,
         }
     )
