@@ -77,6 +77,26 @@ def labels_name(cfg: DictConfig) -> str | None:
     return section(cfg, "keyposes").sidecar_name() if cfg.keyposes is not None else None
 
 
+def check_labels_current(cfg: DictConfig, folder: Path) -> None:
+    """Refuse to train on keypose labels written with other settings than this config's: datasets are shared
+    between runs, and a run with other rules that labels the same folder later (or at the same time)
+    rewrites the sidecar this run's label stage left."""
+    from bikc.data.shards import DataError
+    from bikc.data.sidecar import read_sidecar, sidecar_path
+    from bikc.keyposes.label import stored_settings, validate_section
+
+    settings = validate_section(section(cfg, "keyposes"))
+    name = settings.sidecar_name()
+    have = read_sidecar(folder, name).get("settings")
+    want = stored_settings(settings)
+    if have != want:
+        keys = sorted(k for k in set(want) | set(have or {}) if (have or {}).get(k) != want.get(k))
+        raise DataError(f"keypose labels {sidecar_path(folder, name)} were written with other settings than this "
+                        f"run's (keyposes.{', keyposes.'.join(keys)} differ): another run has labelled {folder} "
+                        f"since; run this config's label stage again (tools/fit.py relabels by itself, or "
+                        f"--force label), or give one of the two configs its own keyposes.name")
+
+
 def check_dataset_matches(cfg: DictConfig, folder: Path, manifest: dict) -> None:
     """A given dataset (``data.path``) must show the config's task, at the size the policy will see, before
     anything trains on it: the keypose presets, the sim evaluation and the image size all follow the task."""
@@ -237,6 +257,8 @@ def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
     seed = cfg.seed + MEMBER_SEED_STRIDE * member
     name = level if member == 0 else f"{level} member {member} (seed {seed})"
     labels = labels_name(cfg) if (not trajectory or sec.keypose != "none") else None
+    if labels:
+        check_labels_current(cfg, Path(ctx.dataset or dataset_dir(cfg)))
     encoder, encoder_cfg = ENCODERS.validate(sec.encoder, where=f"{level}.encoder")
     cameras = encoder.cls.cameras(encoder_cfg, list(cfg.task.cameras)) or None  # what the encoder reads
     spec = DataSpec(
@@ -512,7 +534,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
-_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE),
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE), ("keyposes", "values", "qpos"),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
                ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0),
                ("trajectory", "clock_steps", 0), ("trajectory", "members", 1), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1))

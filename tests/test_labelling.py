@@ -127,3 +127,49 @@ def test_keyposes_section_validates_its_components():
         load_config(REPO / "configs/bikc_plus.yaml", ["keyposes.identifier={name: vlmm}"])
     cfg = load_config(REPO / "configs/bikc_plus.yaml", ["keyposes=@configs/keyposes/insertion.yaml"])
     assert list(cfg.keyposes.objects) == ["peg", "socket"] and cfg.keyposes.rules[1].min_moving_steps == 20
+
+
+def test_training_refuses_labels_another_config_wrote(recorded):
+    """Runs share a dataset folder: labels rewritten by a config with other rules must not be trained on
+    silently by a run whose own label stage wrote the earlier ones."""
+    from bikc.pipeline import check_labels_current, stage_label
+
+    tc, _ = recorded
+    cfg = load_config(REPO / "configs" / "state" / "bikc_plus.yaml")
+    other = load_config(REPO / "configs" / "state" / "bikc_plus.yaml", ["keyposes.rules.0.source=qpos"])
+
+    class Ctx:  # what stage_label reads of a run
+        def __init__(self, cfg, run_dir):
+            self.cfg, self.dataset, self.force, self.run_dir = cfg, tc, set(), run_dir
+
+    run = tc.parent / "run_a"
+    run.mkdir(exist_ok=True)
+    stage_label(Ctx(cfg, run))
+    check_labels_current(cfg, tc)  # its own labels: fine
+    stage_label(Ctx(other, run))  # another config labels the same folder
+    check_labels_current(other, tc)
+    with pytest.raises(DataError, match=r"other settings.*keyposes\.rules differ.*label stage again"):
+        check_labels_current(cfg, tc)
+    stage_label(Ctx(cfg, run))  # relabelling restores it
+    check_labels_current(cfg, tc)
+
+
+def test_keyposes_can_be_read_off_the_commanded_actions(recorded):
+    """keyposes.values: action takes each keypose's joint values from the action trajectory (a grasping
+    gripper's closed command, not where its fingers stopped); the default stays the observed state."""
+    from bikc.data.shards import read_episodes
+
+    tc, _ = recorded
+    label_dataset(tc, preset("transfer_cube"))
+    path, _ = label_dataset(tc, preset("transfer_cube", values="action"))
+    assert path.name == "sim_contact-coordination-action.json"
+    actions = {ep.key: ep.arrays["action"] for ep in read_episodes(tc)}
+    plain = read_sidecar(tc, "sim_contact-coordination")["episodes"]
+    for key, lab in read_sidecar(tc, "sim_contact-coordination-action")["episodes"].items():
+        kp, action = np.asarray(lab["keyposes"]), actions[key]
+        assert lab["steps"] == plain[key]["steps"]  # the same steps, other values
+        for arm in (slice(0, 7), slice(7, 14)):  # each arm's part is a row of its actions (its own or a later keypose's)
+            assert all(np.isclose(kp[j, arm], action[:, arm], atol=2e-5).all(axis=1).any() for j in range(len(kp)))
+        assert not np.allclose(kp, np.asarray(plain[key]["keyposes"]), atol=1e-3)
+    with pytest.raises(Exception, match="keyposes.values"):
+        preset("transfer_cube", values="joints")

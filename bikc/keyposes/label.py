@@ -80,6 +80,8 @@ def stored_settings(section: KeyposeSection) -> dict[str, Any]:
     out = dataclasses.asdict(section)
     if out.get("bimanual_merge") == DEFAULT_BIMANUAL_MERGE:  # the default: sidecars written before the setting existed stay valid
         out.pop("bimanual_merge")
+    if out.get("values") == "qpos":  # likewise
+        out.pop("values")
     ident = out.get("identifier") or {}
     if isinstance(ident.get("base_url"), str):
         ident["base_url"] = redact_url(ident["base_url"])
@@ -107,7 +109,7 @@ class Labeller:
         if seq.length != sig.length:
             raise DataError(f"episode {ep.key}: the identifier gave {seq.length} contact graphs for {sig.length} steps")
         coord = identify_coordination(seq, s.principles, s.handover_max_gap, s.fill_gap)
-        poses = keypose_poses(ep)
+        poses = keypose_poses(ep) if s.values == "qpos" else np.asarray(ep.arrays["action"], dtype=np.float64)
         merged = enforce_bimanual_gap(self.merge(raw, coord.mask, poses), poses, s.bimanual_min_gap,
                                       share=s.bimanual_merge == "share")
         warnings = []

@@ -9,6 +9,7 @@ from typing import Any
 # keys and tasks that name none leave it out or fall back to it).
 BIMANUAL_MERGES = ("next", "share")
 DEFAULT_BIMANUAL_MERGE = "next"
+KEYPOSE_VALUES = ("qpos", "action")  # keyposes.values; the first is the default
 
 
 def _node(name: str, **kw: Any) -> Any:
@@ -41,11 +42,18 @@ class KeyposeSection:
     fill_gap: int = 5  # coordination gaps this short are closed (contact flicker)
     objects: list[str] = field(default_factory=list)  # for the VLM prompt; default: the episode's entities
     surfaces: list[str] = field(default_factory=lambda: ["table"])
-    name: str | None = None  # sidecar name; default "<identifier>-<merge>" (+ "-share")
+    # What a keypose's joint values are read from at its step: "qpos", the observed joint state (the authors'
+    # code; DART's offset removed), or "action", the commanded joint targets (the paper's Sec. IV-B reads
+    # keyposes off the action trajectory, and its Algorithm 1 tests the reach on the action: pair it with
+    # evaluate.reach_on=action). A grasping gripper's command is "closed" where its fingers stop on the object.
+    values: str = "qpos"
+    name: str | None = None  # sidecar name; default "<identifier>-<merge>" (+ "-share", + "-action")
 
     def __post_init__(self) -> None:
         if self.min_gap < 1 or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
             raise ValueError("min_gap and bimanual_min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
+        if self.values not in KEYPOSE_VALUES:
+            raise ValueError(f"keyposes.values is 'qpos' (the observed joint state) or 'action' (the commanded targets), got {self.values!r}")
         if self.bimanual_merge not in (*BIMANUAL_MERGES, "task"):
             raise ValueError(f"keyposes.bimanual_merge is 'next', 'share' or 'task' (the task's choice), got {self.bimanual_merge!r}")
         bad = [p for p in self.principles if p not in (1, 2, 3)]
@@ -62,7 +70,8 @@ class KeyposeSection:
 
     def sidecar_name(self) -> str:
         self.check_resolved()
-        default = f"{self.identifier['name']}-{self.merge['name']}" + ("-share" if self.bimanual_merge == "share" else "")
+        default = f"{self.identifier['name']}-{self.merge['name']}" + ("-share" if self.bimanual_merge == "share" else "") + (
+            "-action" if self.values == "action" else "")
         return self.name or default
 
 
