@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 from bikc.config import STAGE_ORDER, save_config, section
 from bikc.data.record import LATER_TASK_KEYS
 from bikc.errors import BikcError, ConfigError
-from bikc.keyposes.settings import DEFAULT_BIMANUAL_MERGE
+from bikc.keyposes.settings import DEFAULT_BIMANUAL_MERGE, DEFAULT_KEYPOSE_VALUES
 from bikc.registry import to_container
 
 log = logging.getLogger("bikc")
@@ -534,7 +534,7 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 
 
 # -- skipping and invalidation -------------------------------------------------------------------
-_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE), ("keyposes", "values", "qpos"),
+_LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE), ("keyposes", "values", DEFAULT_KEYPOSE_VALUES),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
                ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0),
                ("trajectory", "clock_steps", 0), ("trajectory", "members", 1), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1))

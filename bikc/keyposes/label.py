@@ -24,6 +24,7 @@ from bikc.keyposes.merging import enforce_bimanual_gap
 from bikc.keyposes.rules import EpisodeSignals, arm_keyposes
 from bikc.keyposes.settings import (  # noqa: F401  - KeyposeSection, resolve_task_choice, validate_section re-exported
     DEFAULT_BIMANUAL_MERGE,
+    DEFAULT_KEYPOSE_VALUES,
     KeyposeSection,
     resolve_task_choice,
     validate_section,
@@ -80,7 +81,7 @@ def stored_settings(section: KeyposeSection) -> dict[str, Any]:
     out = dataclasses.asdict(section)
     if out.get("bimanual_merge") == DEFAULT_BIMANUAL_MERGE:  # the default: sidecars written before the setting existed stay valid
         out.pop("bimanual_merge")
-    if out.get("values") == "qpos":  # likewise
+    if out.get("values") == DEFAULT_KEYPOSE_VALUES:  # likewise
         out.pop("values")
     ident = out.get("identifier") or {}
     if isinstance(ident.get("base_url"), str):
@@ -109,7 +110,7 @@ class Labeller:
         if seq.length != sig.length:
             raise DataError(f"episode {ep.key}: the identifier gave {seq.length} contact graphs for {sig.length} steps")
         coord = identify_coordination(seq, s.principles, s.handover_max_gap, s.fill_gap)
-        poses = keypose_poses(ep) if s.values == "qpos" else np.asarray(ep.arrays["action"], dtype=np.float64)
+        poses = keypose_poses(ep) if s.values == DEFAULT_KEYPOSE_VALUES else np.asarray(ep.arrays["action"], dtype=np.float64)
         merged = enforce_bimanual_gap(self.merge(raw, coord.mask, poses), poses, s.bimanual_min_gap,
                                       share=s.bimanual_merge == "share")
         warnings = []

@@ -9,7 +9,8 @@ from typing import Any
 # keys and tasks that name none leave it out or fall back to it).
 BIMANUAL_MERGES = ("next", "share")
 DEFAULT_BIMANUAL_MERGE = "next"
-KEYPOSE_VALUES = ("qpos", "action")  # keyposes.values; the first is the default
+KEYPOSE_VALUES = ("qpos", "action")  # keyposes.values
+DEFAULT_KEYPOSE_VALUES = "qpos"
 
 
 def _node(name: str, **kw: Any) -> Any:
@@ -46,7 +47,7 @@ class KeyposeSection:
     # code; DART's offset removed), or "action", the commanded joint targets (the paper's Sec. IV-B reads
     # keyposes off the action trajectory, and its Algorithm 1 tests the reach on the action: pair it with
     # evaluate.reach_on=action). A grasping gripper's command is "closed" where its fingers stop on the object.
-    values: str = "qpos"
+    values: str = DEFAULT_KEYPOSE_VALUES
     name: str | None = None  # sidecar name; default "<identifier>-<merge>" (+ "-share", + "-action")
 
     def __post_init__(self) -> None:
