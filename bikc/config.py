@@ -494,6 +494,10 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
                 _set(resolved, base, [validate_component(registry, n, where=f"{base}[{i}]") for i, n in enumerate(nodes)])
                 continue
             _set(resolved, path, validate_component(registry, _get(resolved, path), where=path))
+        task_node = resolved.get("task") or {}
+        task_cls = TASKS.get(task_node["name"], where="task.name").cls if task_node.get("name") else None
+        if "expert_revision" in task_node and hasattr(task_cls, "resolve_expert_revision"):  # null -> the latest, saved resolved
+            task_node["expert_revision"] = task_cls.resolve_expert_revision(task_node["expert_revision"])
     except BikcError as err:
         raise type(err)(f"{source}: {err}") from None
     return OmegaConf.create(resolved)

@@ -62,9 +62,13 @@ def dataset_dir(cfg: DictConfig) -> Path:
         f"_dart{cfg.data.dart:g}x{cfg.data.dart_steps}" if cfg.data.get("dart", 0) > 0 else "")
     from bikc.registry import TASKS
 
+    cls = TASKS.get(cfg.task.name, where="task.name").cls
     ratio = cfg.task.get("mode_ratio", 0.5)
-    if ratio != 0.5 and getattr(TASKS.get(cfg.task.name, where="task.name").cls, "modes", None):
+    if ratio != 0.5 and getattr(cls, "modes", None):
         extra += f"_modes{ratio:g}"  # a multi-modal task's other share of modes
+    if hasattr(cls, "resolve_expert_revision"):  # a later revision of the task's scripted expert
+        revision = cls.resolve_expert_revision(cfg.task.get("expert_revision"))
+        extra += f"_expert{revision}" if revision > 1 else ""
     if not cfg.task.cameras:  # low-dim recordings: nothing rendered, so no resolution in the name
         return Path(cfg.data.root) / f"{cfg.task.name}_state{extra}"
     cams = "-".join(cfg.task.cameras)
@@ -556,6 +560,8 @@ def stage_key(cfg: DictConfig, stage: str) -> str | None:
             node = node.get(name) if isinstance(node, dict) else None
         if isinstance(node, dict):
             node.pop(key, None)
+    if isinstance(parts.get("task"), dict):  # the dataset folder below names the expert's revision (or data.path the data)
+        parts["task"].pop("expert_revision", None)
     if stage == "fit_trajectory" and cfg.trajectory.keypose == "none":
         parts.pop("keyposes")  # a flat policy trains without keypose labels
     if isinstance(parts.get("trajectory"), dict) and parts["trajectory"].get("switch_eps") is None:

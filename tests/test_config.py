@@ -121,6 +121,24 @@ def test_cross_field_checks():
         load_config(MAIN, ["trajectory.members=0"])
 
 
+def test_task_expert_revision_resolves_to_the_latest_and_names_the_dataset_folder(tmp_path):
+    from bikc.pipeline import dataset_dir, stage_key
+
+    state = REPO / "configs/state/bikc_plus.yaml"
+    cfg = load_config(state)
+    assert cfg.task.expert_revision == 2 and dataset_dir(cfg).name == "transfer_cube_state_expert2"
+    old = load_config(state, ["task.expert_revision=1"])  # the earlier handover: the folder it always had
+    assert dataset_dir(old).name == "transfer_cube_state"
+    assert stage_key(old, "fit_trajectory") != stage_key(cfg, "fit_trajectory")  # other demonstrations, other stages
+    assert stage_key(load_config(state, ["task.expert_revision=2"]), "fit_trajectory") == stage_key(cfg, "fit_trajectory")
+    assert load_config(state, ["task=insertion"]).task.expert_revision == 1  # Insertion has one expert
+    assert load_config(save_config(cfg, tmp_path / "run")).task.expert_revision == 2  # saved resolved
+    with pytest.raises(ConfigError, match=r"task.expert_revision=3: task 'transfer_cube' has .*\[1, 2\]; give one of them or null"):
+        load_config(state, ["task.expert_revision=3"])
+    with pytest.raises(ConfigError, match="task.expert_revision must be null .* got 0"):
+        load_config(state, ["task.expert_revision=0"])
+
+
 def test_data_dart_task_resolves_to_each_tasks_choice(tmp_path):
     from bikc.pipeline import dataset_dir
 

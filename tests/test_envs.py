@@ -12,7 +12,7 @@ from bikc.envs import gl
 from bikc.envs.aloha import first_sustained
 from bikc.envs.experts import plan_episode
 from bikc.envs.metrics import EpisodeStages, episode_stages, summarize
-from bikc.errors import RegistryError
+from bikc.errors import ConfigError, RegistryError
 from bikc.registry import TASKS
 
 SMALL = {"cameras": ["top"], "resolution": [48, 64]}
@@ -156,6 +156,32 @@ def test_noise_injection_varies_the_demo_and_keeps_it_valid():
     assert np.abs(noisy - base).max() > 1e-3  # the waypoints moved
     np.testing.assert_array_equal(noisy, again)  # noise is seeded: deterministic per (seed, noise)
     assert check_seed(env, 4, EndEffectorSim(type(env)), noise=0.01)[1]
+
+
+def test_transfer_expert_revisions_move_only_the_receivers_handover_and_record_apart(tmp_path):
+    """task.expert_revision: Transfer Cube's expert 2 (the default) puts the receiver lower at the handover
+    than expert 1; both replay successfully, everything before the receiver's approach is the same, and a
+    recording says which one made it (revision 1's spec is that of recordings made before the option)."""
+    from bikc.data.record import RecordSpec, read_manifest, record_dataset
+    from bikc.data.shards import read_episodes
+    from bikc.envs.experts import HANDOVER, EndEffectorSim, check_seed
+
+    new, old = make("transfer_cube", cameras=[]), make("transfer_cube", cameras=[], expert_revision=1)
+    assert (new.expert_revision(), old.expert_revision()) == (2, 1) and HANDOVER[1] != HANDOVER[2]
+    a_new, a_old = plan_episode(new, 4).actions, plan_episode(old, 4).actions
+    np.testing.assert_array_equal(a_new[:230], a_old[:230])  # the receiver's approach waypoint (t = 240) is shared
+    assert np.abs(a_new[270:300, :6] - a_old[270:300, :6]).max() > 0.01  # its handover pose is not
+    assert check_seed(new, 4, EndEffectorSim(type(new)))[1] and check_seed(old, 4, EndEffectorSim(type(old)))[1]
+    for revision, version in ((None, "bikc-expert-1-handover2"), (1, "bikc-expert-1")):
+        out = tmp_path / f"rev{revision}"
+        record_dataset(RecordSpec(task={"name": "transfer_cube", "cameras": [], "expert_revision": revision}, episodes=1), out)
+        spec_task = read_manifest(out)["spec"]["task"]
+        assert spec_task.get("expert_revision") == (2 if revision is None else None)  # 1: left out, as before the option
+        assert next(iter(read_episodes(out))).meta["expert_version"] == version
+    with pytest.raises(ConfigError, match=r"task.expert_revision=3: task 'transfer_cube' has scripted expert revision\(s\) \[1, 2\]"):
+        make("transfer_cube", cameras=[], expert_revision=3).expert_revision()
+    with pytest.raises(ConfigError, match=r"task 'insertion' has scripted expert revision\(s\) \[1\]"):
+        make("insertion", cameras=[], expert_revision=2).expert_revision()
 
 
 def test_dart_recording_executes_perturbed_targets_and_records_the_experts():

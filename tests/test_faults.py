@@ -47,7 +47,7 @@ def clean_error(out: subprocess.CompletedProcess, *needles: str) -> None:
 def demos(tmp_path_factory):
     """Three recorded state-only demonstrations with their keypose labels."""
     root = tmp_path_factory.mktemp("faults")
-    data = root / "data" / "transfer_cube_state"
+    data = root / "data" / "transfer_cube_state_expert2"  # the default config's folder
     record_dataset(RecordSpec(task=STATE_TASK, episodes=3, episodes_per_shard=1), data)
     label_dataset(data, validate_section({"objects": ["cube"]}))
     return root, data

@@ -18,13 +18,13 @@ from bikc.cli.common import console_script, setup_logging
 _STATE: dict = {}
 
 
-def _init(task: str, noise: float) -> None:
+def _init(task: str, noise: float, revision: int | None = None) -> None:
     try:  # an exception escaping a pool initializer makes the pool respawn workers forever
         import bikc.builtins  # noqa: F401
         from bikc.envs.experts import EndEffectorSim
         from bikc.registry import TASKS
 
-        env = TASKS.build({"name": task, "cameras": []})
+        env = TASKS.build({"name": task, "cameras": [], "expert_revision": revision})
         _STATE.update(env=env, ee=EndEffectorSim(type(env)), noise=noise)
     except Exception as err:  # noqa: BLE001
         _STATE["error"] = err
@@ -46,6 +46,7 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=100, help="seeds 0..N-1 (demo seed range)")
     p.add_argument("--noise", type=float, default=0.0)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--expert-revision", type=int, default=None, help="the expert's revision (task.expert_revision; default: the latest)")
     args = p.parse_args()
     setup_logging()
     import mujoco
@@ -54,10 +55,10 @@ def main() -> int:
     from bikc.progress import progress_bar
     from bikc.registry import TASKS
 
-    TASKS.get(args.task, where="--task")
+    revision = TASKS.get(args.task, where="--task").cls.resolve_expert_revision(args.expert_revision)
     start = time.time()
     ctx = mp.get_context("spawn")
-    with ctx.Pool(args.workers, initializer=_init, initargs=(args.task, args.noise)) as pool:
+    with ctx.Pool(args.workers, initializer=_init, initargs=(args.task, args.noise, revision)) as pool:
         rows = []
         with progress_bar(total=args.seeds, desc=f"expert {args.task}", unit="seed") as bar:
             for row in pool.imap(_job, range(args.seeds)):
@@ -70,6 +71,7 @@ def main() -> int:
         "mujoco": mujoco.__version__,
         "seeds": args.seeds,
         "noise": args.noise,
+        "expert_revision": revision,
         "ee_success": ee / args.seeds,
         "joint_replay_success": joint / args.seeds,
         "joint_replay_failures": [r[0] for r in rows if not r[2]],

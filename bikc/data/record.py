@@ -167,7 +167,7 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
         "entities": list(env.entities),
         "contact_pairs": [list(p) for p in env.contacts.pairs],
         "source": "scripted",
-        "expert_version": EXPERT_VERSION,
+        "expert_version": EXPERT_VERSION + (f"-handover{env.expert_revision()}" if env.expert_revision() > 1 else ""),
         "noise": float(noise),
         **({"dart": float(dart), "dart_steps": int(dart_steps)} if dart > 0 else {}),
         **({"mode": mode} if mode is not None else {}),  # a multi-modal task's
@@ -239,7 +239,9 @@ def check_out_dir(out: Path, overwrite: bool) -> dict[str, Any] | None:
 # Task settings added after recordings existed, left out of a recording's spec at these values (the
 # evaluation-only variants are refused while recording; mode_ratio only matters to multi-modal tasks), so
 # older datasets still match the spec of the same recording made now.
-LATER_TASK_KEYS = {"variant": [], "object_scale": 0.8, "distractors": 3, "mode_ratio": 0.5}
+# expert_revision is stored resolved (null -> the task's latest); 1, every task's first expert, is what every
+# recording made before the option had.
+LATER_TASK_KEYS = {"variant": [], "object_scale": 0.8, "distractors": 3, "mode_ratio": 0.5, "expert_revision": 1}
 
 
 def recorded_task(task: dict[str, Any]) -> dict[str, Any]:
@@ -275,9 +277,11 @@ def record_dataset(
     if getattr(task_cfg, "variant", None):
         raise DataError(f"task.variant {list(task_cfg.variant)} is for evaluation only (tools/eval.py --run RUN "
                         f"task.variant=[...]); demonstrations are recorded without it")
-    spec.task = recorded_task({"name": entry.name, **dataclasses.asdict(task_cfg)})  # every setting that applies
+    revision = entry.cls.resolve_expert_revision(task_cfg.expert_revision)
+    # every setting that applies, the expert's revision resolved (the workers record with this task)
+    spec.task = {"name": entry.name, **dataclasses.asdict(task_cfg), "expert_revision": revision}
     spec_dict = {
-        "task": spec.task,
+        "task": recorded_task(spec.task),
         "episodes": spec.episodes,
         "episodes_per_shard": spec.episodes_per_shard,
         "noise": spec.noise,

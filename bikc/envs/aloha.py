@@ -77,6 +77,10 @@ class TaskConfig:
     distractors: int = 3  # the distractors variant's number of objects
     # Multi-modal tasks (transfer_cube_modes): the share of demonstrations in the first behaviour mode
     mode_ratio: float = 0.5
+    # The revision of the task's scripted expert that records demonstrations (its class attribute
+    # expert_revisions lists them); null: the latest. Transfer Cube: 1 = the earlier handover, 2 = the
+    # current one (bikc/envs/experts.py, HANDOVER). Recordings of another revision get their own folder.
+    expert_revision: int | None = None
 
     def __post_init__(self) -> None:
         bad = [c for c in self.cameras if c not in CAMERAS]
@@ -90,6 +94,9 @@ class TaskConfig:
         bad_variant = [v for v in self.variant if v not in VARIANTS]
         if bad_variant:
             raise ValueError(f"unknown task.variant {bad_variant}; choose from {list(VARIANTS)}")
+        if self.expert_revision is not None and (isinstance(self.expert_revision, bool) or not isinstance(self.expert_revision, int)
+                                                 or self.expert_revision < 1):
+            raise ValueError(f"task.expert_revision must be null (the latest) or a revision number >= 1, got {self.expert_revision!r}")
         if not 0.0 <= self.mode_ratio <= 1.0:
             raise ValueError(f"task.mode_ratio must lie in [0, 1], got {self.mode_ratio}")
         if not 0.3 <= self.object_scale <= 2.0 or not 0 <= self.distractors <= MAX_DISTRACTORS:
@@ -167,6 +174,9 @@ class AlohaTask:
     bimanual_merge: str = "next"  # bikc.keyposes.settings.DEFAULT_BIMANUAL_MERGE (not imported: an import cycle)
     # data.dart: task resolves to this: the std (rad) of the DART-style offset on the expert's replay
     dart: float = 0.0
+    # the revisions of the scripted expert (task.expert_revision picks one; the last is the default); a
+    # task with more than one takes ``revision=`` in expert_plan
+    expert_revisions: tuple[int, ...] = (1,)
 
     def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
         self.cfg = cfg or TaskConfig()
@@ -203,6 +213,20 @@ class AlohaTask:
     def stage_flags(self, geom_pairs: set[frozenset[str]]) -> np.ndarray:
         """(S,) uint8: which stage predicates hold at this step."""
         raise NotImplementedError
+
+    @classmethod
+    def resolve_expert_revision(cls, value: int | None) -> int:
+        """The expert revision ``task.expert_revision: value`` names (null: the latest); a clear error for
+        one this task does not have."""
+        if value is None:
+            return cls.expert_revisions[-1]
+        if value not in cls.expert_revisions:
+            raise ConfigError(f"task.expert_revision={value}: task '{cls.name}' has scripted expert revision(s) "
+                              f"{list(cls.expert_revisions)}; give one of them or null (the latest, {cls.expert_revisions[-1]})")
+        return int(value)
+
+    def expert_revision(self) -> int:
+        return self.resolve_expert_revision(self.cfg.expert_revision)
 
     @classmethod
     def expert_plan(cls, obj: np.ndarray, start: list, rng: np.random.Generator | None, noise: float):

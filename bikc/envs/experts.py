@@ -38,7 +38,17 @@ from bikc.envs.aloha import joint_action_to_ctrl as joint_action_ctrl
 from bikc.envs.rotations import quat_conj, quat_from_axis_angle, quat_mul, quat_rotate, quat_slerp
 from bikc.robot import JOINTS
 
-EXPERT_VERSION = "bikc-expert-1"
+EXPERT_VERSION = "bikc-expert-1"  # episodes of a handover revision > 1 say bikc-expert-1-handover<revision>
+# The Transfer experts' receiver at the handover: its mocap (dx, dz) from the meet point, dx along the
+# picker's side (finger overlap), dz down (the cube hangs about 1.3 cm under the picker's mocap in the
+# end-effector rollout and sags a few mm more in joint replay). Revision 1 centred the cube between the
+# receiver's fingers; in closed loop the learned policies grasp the cube a few mm higher or lower than the
+# expert (it hangs up to 1.5 cm lower), and revision 1's handover loses a cube hanging 5 mm lower in 3 of
+# 12 joint replays (10 mm: 7 of 12). Revision 2 (5 mm less overlap, 6 mm lower) keeps all 12 from a cube
+# 10 mm higher to 5 mm lower and 6 of 12 at 10 mm lower (the grasp's cube_dz moved -0.002 .. 0.018 around
+# its 0.008, seeds 100-111), and BiKC+ trained on its demonstrations drops the cube far less (README).
+HANDOVER = {1: (-0.028, -0.022), 2: (-0.023, -0.028)}
+HANDOVER_REVISION = max(HANDOVER)  # the current one (task.expert_revision: null)
 OPEN, CLOSED = 1.0, 0.0
 WELD_TORQUESCALE = 10  # index into a weld constraint's eq_data
 
@@ -158,20 +168,27 @@ def _pick(obj_xyz: np.ndarray, grasp: np.ndarray, quat: np.ndarray, jitter) -> l
     ]
 
 
-def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
+def transfer_cube_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float,
+                       revision: int = HANDOVER_REVISION) -> ExpertPlan:
     """Right gripper picks the cube from above (tilted), meets the left gripper mid-air, hands over."""
-    return _handover_plan(obj, start, _jitter(rng, noise), picker="right")
+    return _handover_plan(obj, start, _jitter(rng, noise), picker="right", revision=revision)
 
 
-def transfer_cube_left_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float) -> ExpertPlan:
+def transfer_cube_left_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator | None, noise: float,
+                            revision: int = HANDOVER_REVISION) -> ExpertPlan:
     """Transfer Cube mirrored: the left gripper picks the cube and hands it over to the right one."""
-    return _handover_plan(obj, start, _jitter(rng, noise), picker="left")
+    return _handover_plan(obj, start, _jitter(rng, noise), picker="left", revision=revision)
 
 
-def _handover_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], jitter, picker: str) -> ExpertPlan:
+def _handover_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], jitter, picker: str,
+                   revision: int = HANDOVER_REVISION) -> ExpertPlan:
     """The picker gripper takes the cube from above (tilted 60 degrees), meets the other one mid-air with the
     cube, and lets go once the receiver (fingers closing vertically) holds it; both retreat. ``s`` is the
-    picker's side (+1 right, -1 left): the two modes are mirror images in x."""
+    picker's side (+1 right, -1 left): the two modes are mirror images in x. ``revision`` picks the
+    receiver's place at the handover (:data:`HANDOVER`)."""
+    if revision not in HANDOVER:
+        raise ValueError(f"no handover expert revision {revision}; the revisions are {sorted(HANDOVER)}")
+    hand_dx, hand_dz = HANDOVER[revision]
     cube = obj[:3].copy()
     (l0, lq0), (r0, rq0) = start
     s = 1.0 if picker == "right" else -1.0
@@ -189,7 +206,7 @@ def _handover_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
         _wp(350, meet + [0.12 * s, 0, 0.02], pick, OPEN),
         _wp(400, meet + [0.12 * s, 0, 0.02], pick, OPEN),
     ]
-    hand = meet + np.array([s * P["hand_dx"], 0.0, P["hand_dz"]])
+    hand = meet + np.array([s * hand_dx, 0.0, hand_dz])
     receiver_wps = [
         _wp(0, q0, qq0, OPEN),
         _wp(140, meet + [-0.12 * s, 0, 0.0] + jitter(), receive, OPEN),
@@ -236,11 +253,10 @@ def insertion_plan(obj: np.ndarray, start: list[tuple[np.ndarray, np.ndarray]], 
 
 
 # Offsets (m) tuned on joint replay with mujoco 4.0.1 (100 seeds each, see tests and the README):
-# cube_dz: mocap height over the cube centre at the grasp; hand_dx: left mocap behind the meet point at
-# the handover (finger overlap); hand_dz: left mocap below the meet point (the cube hangs about 1.3 cm
-# under the right mocap in the end-effector rollout, and sags a few mm more in joint replay);
-# ins_dx / ins_dz: right mocap at the end of the insertion, relative to the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower in its gripper).
-P = {"cube_dz": 0.008, "hand_dx": -0.028, "hand_dz": -0.022, "ins_dx": 0.0, "ins_dz": 0.005}
+# cube_dz: mocap height over the cube centre at the grasp; ins_dx / ins_dz: right mocap at the end of the
+# insertion, relative to the meet point (ins_dz lifts the peg to the socket's axis: the socket hangs lower
+# in its gripper).
+P = {"cube_dz": 0.008, "ins_dx": 0.0, "ins_dz": 0.005}
 
 def _jitter(rng: np.random.Generator | None, noise: float):
     def draw() -> np.ndarray:
@@ -269,7 +285,8 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
     start = ee.reset(obj)
     rng = np.random.default_rng([seed, 1]) if noise > 0 else None
     mode = task.demo_mode(seed)  # a multi-modal task's expert picks its behaviour mode by the seed
-    plan = task.expert_plan(obj, start, rng, noise) if mode is None else task.expert_plan(obj, start, rng, noise, mode=mode)
+    kw = ({} if mode is None else {"mode": mode}) | ({"revision": task.expert_revision()} if len(task.expert_revisions) > 1 else {})
+    plan = task.expert_plan(obj, start, rng, noise, **kw)
     T = task.cfg.episode_len
     actions = np.zeros((T, JOINTS), dtype=np.float32)
     flags = np.zeros((T, len(task.stages)), dtype=np.uint8)

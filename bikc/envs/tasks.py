@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bikc.envs.aloha import AlohaTask, TaskConfig, arm_entity
-from bikc.envs.experts import insertion_plan, transfer_cube_left_plan, transfer_cube_plan
+from bikc.envs.experts import HANDOVER_REVISION, insertion_plan, transfer_cube_left_plan, transfer_cube_plan
 from bikc.registry import TASKS
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -28,6 +28,7 @@ class TransferCube(AlohaTask):
     object_bodies = ("box",)
     variant_colours = {"red_box": [0.1, 0.7, 0.2, 1.0]}  # a green cube
     CUBE_Z = 0.02  # resting height of the cube centre (ACT samples z = 0.05, mid-air; we place it at rest)
+    expert_revisions = (1, 2)  # the handover's receiver pose (bikc/envs/experts.py, HANDOVER)
     expert_plan = staticmethod(transfer_cube_plan)
 
     @staticmethod
@@ -85,8 +86,8 @@ class TransferCubeModes(TransferCube):
         return self.modes[0] if np.random.default_rng([seed, 5]).random() < self.cfg.mode_ratio else self.modes[1]
 
     @staticmethod
-    def expert_plan(obj, start, rng, noise, mode: str = "right_first"):
-        return (transfer_cube_plan if mode == "right_first" else transfer_cube_left_plan)(obj, start, rng, noise)
+    def expert_plan(obj, start, rng, noise, mode: str = "right_first", revision: int = HANDOVER_REVISION):
+        return (transfer_cube_plan if mode == "right_first" else transfer_cube_left_plan)(obj, start, rng, noise, revision=revision)
 
     def behaviour_mode(self) -> str | None:
         """The mode this episode took: the first gripper to hold the cube off the table alone for
