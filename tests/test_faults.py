@@ -188,7 +188,7 @@ def test_eval_honours_checkpoint_best_from_the_command_line(demos, tmp_path):
 
 
 def test_labels_of_another_recording_are_refused_and_relabelled_by_fit(tmp_path):
-    data = tmp_path / "data" / "transfer_cube_state"
+    data = tmp_path / "data" / "transfer_cube_state_expert2"  # the folder fit.py records into
     record_dataset(RecordSpec(task=STATE_TASK, episodes=2, episodes_per_shard=1), data)
     label_dataset(data, validate_section({"objects": ["cube"]}))
     record_dataset(RecordSpec(task=STATE_TASK, episodes=3, episodes_per_shard=1), data, overwrite=True)  # keeps keyposes/
