@@ -46,7 +46,7 @@ def test_record_and_label_stages_run_then_skip(tmp_path):
     )
     out = fit(*common, "run.name=a")
     assert out.returncode == 0, out.stderr
-    data = tmp_path / "data" / "transfer_cube_top_32x40_fast"
+    data = tmp_path / "data" / "transfer_cube_top_32x40_fast_expert2"  # expert revision 2 records apart
     assert (data / "manifest.json").is_file() and (data / "keyposes" / "sim_contact-coordination.json").is_file()
     run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "a"
     assert '"episodes": 2' in (run / "record.json").read_text() and "keyposes_mean" in (run / "label.json").read_text()
