@@ -17,6 +17,7 @@ import pytest
 import torch
 
 import bikc.builtins  # noqa: F401
+from bikc.config import load_config
 from bikc.data.aloha_hdf5 import import_aloha, write_aloha_episode
 from bikc.data.datamodule import BikcDataModule, DataSpec
 from bikc.data.record import RecordSpec, record_dataset
@@ -24,6 +25,7 @@ from bikc.data.shards import DataError, Episode, read_episodes, read_manifest, w
 from bikc.data.sidecar import read_sidecar
 from bikc.errors import BikcError
 from bikc.keyposes.label import label_dataset, stored_settings, validate_section
+from bikc.pipeline import dataset_dir
 from bikc.policy.load import load_module
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,7 +49,7 @@ def clean_error(out: subprocess.CompletedProcess, *needles: str) -> None:
 def demos(tmp_path_factory):
     """Three recorded state-only demonstrations with their keypose labels."""
     root = tmp_path_factory.mktemp("faults")
-    data = root / "data" / "transfer_cube_state_expert2"  # the default config's folder
+    data = fit_data(root)  # the folder fit.py records into
     record_dataset(RecordSpec(task=STATE_TASK, episodes=3, episodes_per_shard=1), data)
     label_dataset(data, validate_section({"objects": ["cube"]}))
     return root, data
@@ -62,6 +64,11 @@ TINY = ("task.cameras=[]", "keypose_predictor.encoder={name: state, hidden_dims:
 
 def fit_args(root: Path, name: str, *extra: str, config: str = "configs/bikc_plus.yaml") -> tuple[str, ...]:
     return ("--config", config, f"run.root={root / 'runs'}", f"data.root={root / 'data'}", f"run.name={name}", *TINY, *extra)
+
+
+def fit_data(root: Path) -> Path:
+    """The dataset folder fit.py records into under ``root`` with TINY's settings (follows the task's naming)."""
+    return dataset_dir(load_config(REPO / "configs" / "bikc_plus.yaml", fit_args(root, "x")[2:4] + TINY))
 
 
 # -- security -------------------------------------------------------------------------------------
@@ -188,7 +195,7 @@ def test_eval_honours_checkpoint_best_from_the_command_line(demos, tmp_path):
 
 
 def test_labels_of_another_recording_are_refused_and_relabelled_by_fit(tmp_path):
-    data = tmp_path / "data" / "transfer_cube_state_expert2"  # the folder fit.py records into
+    data = fit_data(tmp_path)
     record_dataset(RecordSpec(task=STATE_TASK, episodes=2, episodes_per_shard=1), data)
     label_dataset(data, validate_section({"objects": ["cube"]}))
     record_dataset(RecordSpec(task=STATE_TASK, episodes=3, episodes_per_shard=1), data, overwrite=True)  # keeps keyposes/

@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bikc.config import load_config
+from bikc.pipeline import dataset_dir
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -46,7 +49,8 @@ def test_record_and_label_stages_run_then_skip(tmp_path):
     )
     out = fit(*common, "run.name=a")
     assert out.returncode == 0, out.stderr
-    data = tmp_path / "data" / "transfer_cube_top_32x40_fast_expert2"  # expert revision 2 records apart
+    data = dataset_dir(load_config(REPO / "configs" / "bikc_plus.yaml", common[2:]))  # where fit.py records
+    assert data.parent == tmp_path / "data" and data.name.startswith("transfer_cube_top_32x40_fast")
     assert (data / "manifest.json").is_file() and (data / "keyposes" / "sim_contact-coordination.json").is_file()
     run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "a"
     assert '"episodes": 2' in (run / "record.json").read_text() and "keyposes_mean" in (run / "label.json").read_text()

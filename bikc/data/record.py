@@ -117,6 +117,14 @@ def dart_offsets(seed: int, length: int, std: float, steps: int) -> np.ndarray:
     return out
 
 
+def expert_version(env) -> str:
+    """The scripted expert's version string: a later revision of its handover is named, revision 1 is not."""
+    from bikc.envs.experts import EXPERT_VERSION
+
+    revision = env.expert_revision()
+    return EXPERT_VERSION + (f"-handover{revision}" if revision > 1 else "")
+
+
 def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, ee=None, dart: float = 0.0,
                    dart_steps: int = 10) -> tuple[Episode, bool]:
     """Plan the expert in end-effector space, replay it in joint space, record what the replay saw.
@@ -125,7 +133,7 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
     (:func:`dart_offsets`), and the recorded action stays the expert's own target: from the displaced
     states the demonstration shows the targets that lead back to the expert's path (DART, Laskey et al.
     2017), which a policy needs once its own errors take it off that path."""
-    from bikc.envs.experts import EXPERT_VERSION, plan_episode
+    from bikc.envs.experts import plan_episode
     from bikc.envs.metrics import episode_stages
 
     plan = plan_episode(env, seed, noise=noise, ee=ee)
@@ -167,7 +175,7 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
         "entities": list(env.entities),
         "contact_pairs": [list(p) for p in env.contacts.pairs],
         "source": "scripted",
-        "expert_version": EXPERT_VERSION + (f"-handover{env.expert_revision()}" if env.expert_revision() > 1 else ""),
+        "expert_version": expert_version(env),
         "noise": float(noise),
         **({"dart": float(dart), "dart_steps": int(dart_steps)} if dart > 0 else {}),
         **({"mode": mode} if mode is not None else {}),  # a multi-modal task's
