@@ -213,3 +213,86 @@ def label_replay(episodes: Sequence[Episode], labels: dict, eps: float, early: i
             "early_steps": early, "fire_minus_keypose_step_median": float(np.median(lags)) if lags else None,
             "fire_minus_keypose_step_by_keypose": {j: float(np.median(v)) for j, v in sorted(by_j.items())},
             "keyposes_per_episode": hist}
+
+
+def _median(values: Sequence[float]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return float(np.median(vals)) if vals else None
+
+
+def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -> dict[str, Any]:
+    tr = e["trace"]
+    a = tr["action"].astype(np.float64)
+    step = np.abs(np.diff(a[:, ARM_JOINT_IDX], axis=0)).mean(axis=1) if len(a) > 1 else np.zeros(0)  # step[t-1]: into t
+    row: dict[str, Any] = {"seed": e["seed"], "success": bool(e["success"]), "stages": int(sum(e["reached"])),
+                           "steps": len(a), "action_step": float(step.mean()) if step.size else None}
+    new = tr.get("new_chunk")
+    if new is not None and step.size:
+        at = np.asarray(new[1:], dtype=bool)
+        row["step_at_new_chunk"] = float(step[at].mean()) if at.any() else None
+        row["step_within_chunk"] = float(step[~at].mean()) if (~at).any() else None
+    objects = list(e.get("trace_objects", ()))
+    state = tr["object_state"].astype(np.float64)
+    fingers = tr.get("fingers")
+    holds = {}
+    for k, name in enumerate(objects):  # the gripper that lifted it, and where the object hung below its fingers
+        z = state[:, 7 * k + 2]
+        up = np.flatnonzero(z > z[0] + lift_m)
+        if not up.size or fingers is None:
+            continue
+        lo, hi = int(up[0]), min(len(z), int(up[0]) + window)
+        pos = state[lo:hi, 7 * k : 7 * k + 3]
+        dist = np.linalg.norm(fingers[lo:hi].astype(np.float64) - pos[:, None, :], axis=2)  # (steps, 2 grippers)
+        g = int(np.argmin(dist.mean(axis=0)))
+        holds[name] = {"gripper": ("left", "right")[g], "lifted_at": lo,
+                       "below_fingers_mm": float(1000 * np.median(fingers[lo:hi, g, 2] - pos[:, 2]))}
+    row["holds"] = holds
+    falls = []
+    for d in e.get("drops", []):
+        k = objects.index(d["object"]) if d["object"] in objects else None
+        if k is None:
+            continue
+        z = state[: d["t"] + 1, 7 * k + 2]
+        top = int(np.argmax(z))
+        below = np.flatnonzero(z[top:] < z[top] - fall_m)
+        onset = top + int(below[0]) if below.size else int(d["t"])
+        before = step[max(0, onset - 1 - window) : max(0, onset - 1)]
+        falls.append({"object": d["object"], "landed_at": int(d["t"]), "fall_onset": onset,
+                      "action_step_before": float(before.mean()) if before.size else None})
+    row["falls"] = falls
+    return row
+
+
+def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str], lift_m: float = 0.03,
+                        fall_m: float = 0.02, window: int = 25) -> dict[str, Any]:
+    """What traced closed-loop rollouts (``RolloutSpec(trace=True)``) say about their failures.
+
+    Per rollout: the executed arm actions' change per step (rad, mean over the 12 arm joints), split into
+    the steps where the policy started a new chunk and those inside one; for each object lifted (``lift_m``
+    above its start), which gripper holds it and how far below that gripper's finger links it hangs over the
+    first ``window`` steps of the lift; for each drop, the step the fall began (``fall_m`` below the object's
+    highest point) and the action change over the ``window`` steps before it. Summaries compare successes
+    with failures: a rougher stretch before the falls, or objects held lower in failures, point at the cause.
+    """
+    rows = [_rollout_row(e, lift_m, fall_m, window) for e in episodes]
+    ok, bad = [r for r in rows if r["success"]], [r for r in rows if not r["success"]]
+
+    def side(group: list[dict[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {"rollouts": len(group),
+                               "with_a_drop": sum(bool(r["falls"]) for r in group),
+                               "action_step": _median([r["action_step"] for r in group]),
+                               "step_at_new_chunk": _median([r.get("step_at_new_chunk") for r in group]),
+                               "step_within_chunk": _median([r.get("step_within_chunk") for r in group])}
+        names = sorted({n for r in group for n in r["holds"]})
+        out["below_fingers_mm"] = {n: _median([r["holds"][n]["below_fingers_mm"] for r in group if n in r["holds"]]) for n in names}
+        return out
+
+    last_stage = [0] * (len(stages) + 1)
+    for r in bad:
+        last_stage[min(r["stages"], len(stages))] += 1
+    falls = [f for r in bad for f in r["falls"]]
+    return {"rollouts": len(rows), "successes": len(ok), "successes_summary": side(ok), "failures_summary": side(bad),
+            "failures_by_stages_reached": {("none" if j == 0 else stages[j - 1]): c for j, c in enumerate(last_stage) if c},
+            "fall_onset_median": _median([f["fall_onset"] for f in falls]),
+            "action_step_before_falls": _median([f["action_step_before"] for f in falls]),
+            "window": window, "per_rollout": rows}

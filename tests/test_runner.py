@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 import pytest
 
@@ -119,3 +121,67 @@ def test_a_cube_let_go_in_the_air_is_a_drop_and_the_experts_is_not():
     drops = out["episodes"][0]["drops"]
     assert [d["object"] for d in drops] == ["box"] and 200 < drops[0]["t"] < 260
     assert out["summary"]["drop_rate"] == 1.0
+
+
+class OpenRightAt(ExpertPolicy):
+    """The scripted expert, but its right gripper (the picker's) opens from step ``t_open`` on."""
+
+    t_open = 215
+
+    def act(self, obs):
+        out = np.array(super().act(obs), dtype=np.float64)
+        out[np.asarray(obs["t"]) >= self.t_open, 13] = 1.0
+        return out
+
+
+class ChunkHold(HoldPolicy):
+    """Holds the start pose in chunks of 4 actions, each chunk 0.01 rad above or below it (alternating):
+    a jump of 0.02 rad at every new chunk, no change within one."""
+
+    def reset(self, n):
+        self.n, self.queues, self.sign = n, [deque() for _ in range(n)], 1.0
+
+    def act(self, obs):
+        if not hasattr(self, "start"):
+            self.start = obs["qpos"].copy()
+        out = np.zeros_like(self.start)
+        for i, q in enumerate(self.queues):
+            if not q:
+                self.sign = -self.sign if i == 0 else self.sign
+                chunk = self.start[i].copy()
+                chunk[[j for j in range(14) if j % 7 != 6]] += 0.01 * self.sign
+                q.extend([chunk] * 4)
+            out[i] = q.popleft()
+        return out
+
+
+def test_traced_rollouts_record_each_step_and_say_where_objects_hang_and_fall():
+    from bikc.diagnose import rollout_diagnostics
+
+    task = {"name": "transfer_cube", "cameras": []}
+    spec = RolloutSpec(task=task, seeds=[900_000_000], trace=True)
+    ok = evaluate(ExpertPolicy(task), spec)["episodes"][0]
+    tr = ok["trace"]
+    steps = ok["steps"]
+    assert ok["success"] and ok["trace_objects"] == ["box"] and "new_chunk" not in tr  # the expert keeps no queues
+    assert tr["qpos"].shape == (steps, 14) and tr["action"].shape == (steps, 14) and tr["fingers"].shape == (steps, 2, 3)
+    assert tr["object_state"].shape == (steps, 7) and np.allclose(tr["qpos"][0, :6], tr["qpos"][1, :6], atol=0.05)
+    dropped = evaluate(OpenRightAt(task), spec)["episodes"][0]
+    assert not dropped["success"] and dropped["drops"]
+    rd = rollout_diagnostics([ok, dropped], ["grasp", "lift", "transfer"])
+    held = rd["per_rollout"][0]["holds"]["box"]
+    assert held["gripper"] == "right" and 40 < held["below_fingers_mm"] < 90  # the picker holds the cube under its fingers
+    fall = rd["per_rollout"][1]["falls"][0]
+    assert OpenRightAt.t_open <= fall["fall_onset"] < fall["landed_at"] == dropped["drops"][0]["t"]
+    assert rd["successes"] == 1 and rd["failures_summary"]["with_a_drop"] == 1 and rd["successes_summary"]["with_a_drop"] == 0
+    assert rd["failures_by_stages_reached"] == {"lift": 1}  # grasped and lifted, never transferred
+
+
+def test_traced_rollouts_mark_new_chunks_and_split_the_action_change_there():
+    from bikc.diagnose import rollout_diagnostics
+
+    spec = RolloutSpec(task={"name": "transfer_cube", "cameras": []}, seeds=[1_000_000_005], max_steps=20, trace=True)
+    e = evaluate(ChunkHold(), spec)["episodes"][0]
+    assert e["trace"]["new_chunk"].tolist() == [t % 4 == 0 for t in range(20)]
+    row = rollout_diagnostics([e], ["grasp", "lift", "transfer"])["per_rollout"][0]
+    assert row["step_at_new_chunk"] == pytest.approx(0.02, abs=1e-6) and row["step_within_chunk"] == pytest.approx(0.0, abs=1e-6)

@@ -313,6 +313,12 @@ class AlohaTask:
     def object_state(self) -> np.ndarray:
         return self.physics.data.qpos[16 : 16 + self.object_dim].astype(np.float32).copy()
 
+    def finger_positions(self) -> np.ndarray:
+        """World position (m) of the point between each gripper's two finger links: (2, 3), left arm first."""
+        xpos = self.physics.named.data.xpos
+        return np.stack([(xpos[f"vx300s_{side}/left_finger_link"] + xpos[f"vx300s_{side}/right_finger_link"]) / 2
+                         for side in ("left", "right")]).astype(np.float32)
+
     def render(self, camera: str) -> np.ndarray:
         h, w = self.cfg.resolution
         return self.physics.render(height=h, width=w, camera_id=camera)

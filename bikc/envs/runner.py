@@ -62,6 +62,10 @@ class RolloutSpec:
     # Run first in every worker, before the policy is unpickled and the envs are built: spawned processes
     # start with empty registries (e.g. bikc.plugins.PluginSet(dirs, modules), or bikc.plugins.load_builtins).
     setup: Callable[[], Any] | None = None
+    # record each rollout's steps in its result's "trace" (numpy arrays, one row per control step): the
+    # observed qpos and object_state the action was chosen from, the action, the grippers' finger positions
+    # (when the env has them) and whether the policy started a new chunk there (when it keeps action queues)
+    trace: bool = False
 
 
 def _mean_or_none(values: Sequence[float | None]) -> float | None:
@@ -130,6 +134,8 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     step_sum = np.zeros(n)  # sum over executed steps t >= 1 of the mean |a_t - a_(t-1)| over the arm joints
     seeds_arr = np.asarray(seeds)
     logs_itself = hasattr(policy, "inference_log")
+    traces = [{"qpos": [], "object_state": [], "action": [], "fingers": [], "new_chunk": []} for _ in range(n)] if spec.trace else None
+    queued = traces is not None and isinstance(getattr(policy, "queues", None), list)
 
     def capture(i: int) -> None:
         if i in frames:
@@ -141,6 +147,7 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
     while not done.all():
         batch = _stack_obs(obs, t.copy(), seeds_arr)
         batch["active"] = ~done
+        before = [len(q) for q in policy.queues] if queued else None
         tic = time.perf_counter()
         action = np.asarray(policy.act(batch))
         if not logs_itself:
@@ -151,6 +158,9 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
         for i in range(n):
             if done[i]:
                 continue
+            if traces is not None:
+                _record_step(traces[i], envs[i], obs[i], action[i], before[i] if queued else None,
+                             len(policy.queues[i]) if queued else None)
             try:
                 obs[i] = envs[i].step(action[i])
             except PhysicsError as err:  # the policy drove the sim unstable: a failed episode, not a crash
@@ -204,6 +214,10 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
                                     for k, t_ in object_drops(np.asarray(heights[i]), min_steps)]
         if hasattr(policy, "episode_info"):
             results[-1]["policy"] = policy.episode_info(i)
+        if traces is not None:
+            results[-1]["trace"] = {k: np.asarray(v, dtype=np.float32 if k != "new_chunk" else bool)
+                                    for k, v in traces[i].items() if v}
+            results[-1]["trace_objects"] = objects
         if hasattr(envs[i], "behaviour_mode"):  # multi-modal tasks: the mode this rollout took
             results[-1]["mode"] = envs[i].behaviour_mode()
         if i in frames and spec.video_dir:
@@ -212,6 +226,20 @@ def run_batch(policy: Policy, envs: list, seeds: Sequence[int], spec: RolloutSpe
             _write_video(path, frames[i])
             results[-1]["video"] = str(path)
     return results, list(call_ms)
+
+
+def _record_step(trace: dict[str, list], env, obs: dict[str, Any], action: np.ndarray, queued_before: int | None,
+                 queued_after: int | None) -> None:
+    """One control step of a traced rollout. A policy that pops one queued action a step started a new chunk
+    when its queue did not shrink: it was refilled (bikc's policies refill a queue with n_action_steps and pop
+    one at once, so a queue holds at most n_action_steps - 1 between steps and every refill shows)."""
+    trace["qpos"].append(np.asarray(obs["qpos"], dtype=np.float32))
+    trace["object_state"].append(np.asarray(obs["object_state"], dtype=np.float32))
+    trace["action"].append(np.asarray(action, dtype=np.float32))
+    if hasattr(env, "finger_positions"):
+        trace["fingers"].append(env.finger_positions())
+    if queued_before is not None:
+        trace["new_chunk"].append(queued_after >= queued_before)
 
 
 def _worker(args: tuple[bytes, RolloutSpec, list[int]]) -> tuple[list[dict], list[float]]:
