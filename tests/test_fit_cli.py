@@ -218,10 +218,18 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert 900_000_000 <= ev["episodes"][0]["seed"] < 1_000_000_000 and ev["evaluate"]["repredict"] == "chunk"
     assert ev["episodes"][0]["action_step_rad"] > 0 and ev["aggregate"]["action_step_rad"]["mean"] > 0
     assert isinstance(ev["episodes"][0]["drops"], list) and 0 <= ev["aggregate"]["drop_rate"]["mean"] <= 1
-    out = fit("--run", str(run), "--draws", "2", "--stride", "50", tool="diagnose.py")
+    out = fit("--run", str(run), "--draws", "2", "--stride", "50", "--rollouts", "2", tool="diagnose.py")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "keypose predictor (left / right arm" in out.stdout and "trajectory generator" in out.stdout
     diag = json.loads((run / "diagnose.json").read_text())
+    # --rollouts: closed-loop rollouts on tuning seeds, traced step by step
+    assert "closed-loop rollouts (2, tuning seeds from 900000000" in out.stdout and diag["rollouts"]["rollouts"] == 2
+    traces = np.load(run / "rollouts_trace.npz")
+    assert traces["seeds"].tolist() == [900_000_000, 900_000_001] and traces["seed900000000_new_chunk"][0]  # a chunk at t = 0
+    assert traces["seed900000001_action"].shape[1] == 14 and not list(run.glob("*.tmp.npz"))
+    assert diag["rollouts"]["per_rollout"][0]["step_at_new_chunk"] is not None
+    bad = fit("--run", str(run), "--rollouts", "-1", tool="diagnose.py")
+    assert bad.returncode == 2 and "--rollouts must be >= 0" in bad.stderr and "Traceback" not in bad.stderr
     assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2
     assert diag["trajectory"]["random"]["spread_std"] > 0 and "deterministic" in diag["trajectory"]
     # roughness of one draw and of the demonstrations, and the demonstrations' executed action step

@@ -4,12 +4,16 @@ Examples:
   python tools/diagnose.py --run runs/transfer_cube/bikc_plus/sweep
   python tools/diagnose.py --run runs/transfer_cube/cp/sweep --draws 8 --stride 2
   python tools/diagnose.py --run runs/transfer_cube/bikc_plus/sweep evaluate.eps=0.1 --json out.json
+  python tools/diagnose.py --run runs/insertion/cp/sweep_s0 --rollouts 100
 
 For the keypose predictor: per-arm L2 error of random samples (the paper's sampling) and of the
 deterministic sample, the spread of random samples around their mean, and the fraction of samples
 within eps by the reach rule. For the trajectory generator: the action error of random and
 deterministic chunks and the spread of random chunks. For the labels: replaying each demonstration's
 own joint states, how often the reach rule fires within a few steps of a sub-stage's start, or never.
+With --rollouts N, closed-loop rollouts on tuning seeds with every step recorded: how rough the executed
+actions are at new chunks and within them, how low lifted objects hang below the fingers, when drops begin,
+in successes against failures (traces in <run>/rollouts_trace.npz).
 Held-out episodes are the run's validation episodes (train.val_episodes, the last ones of the dataset).
 """
 
@@ -38,6 +42,8 @@ def main() -> int:
                    help="diagnose on the held-out episodes (default) or on the training episodes (over-fitting shows as a gap)")
     p.add_argument("--member", type=int, default=0,
                    help="which trajectory generator of a trajectory.members run to look at (default 0, trajectory/)")
+    p.add_argument("--rollouts", type=int, default=0,
+                   help="also trace this many closed-loop rollouts on tuning seeds (never evaluation seeds; default 0: none)")
     p.add_argument("--json", type=Path, help="also write the figures as JSON here (default <run>/diagnose.json)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides (evaluate.eps, evaluate.checkpoint, ...)")
     args = p.parse_args()
@@ -71,6 +77,10 @@ def main() -> int:
 
     traj_ckpt = trained(member_dir(args.run, args.member))
     kp_ckpt = trained(args.run / "keypose_predictor") if cfg.trajectory.keypose != "none" else None
+    if args.rollouts < 0:
+        raise BikcError(f"--rollouts must be >= 0, got {args.rollouts}")
+    if args.rollouts and traj_ckpt is None:
+        raise BikcError(f"--rollouts: {args.run} has no trained trajectory generator to roll out")
     if traj_ckpt is None and kp_ckpt is None:
         raise BikcError(f"{args.run} has no trained model yet (run tools/fit.py first)")
     ckpts = [c for c in (traj_ckpt, kp_ckpt) if c is not None]
@@ -135,11 +145,68 @@ def main() -> int:
               f"never in {lr['never_fires']}; median (fire step - keypose step) {lr['fire_minus_keypose_step_median']}")
         print(f"  median (fire step - keypose step) per keypose: {lr['fire_minus_keypose_step_by_keypose']}")
         print(f"  keyposes per episode: {lr['keyposes_per_episode']}")
+    if args.rollouts:
+        report["rollouts"] = _trace_rollouts(args.run, cfg, args.overrides, args.rollouts)
     stem = "diagnose" + ("" if args.split == "val" else "_train") + (f"_member-{args.member}" if args.member else "")
     out = args.json or args.run / f"{stem}.json"
     out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"figures: {out}")
     return 0
+
+def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
+    """Closed-loop rollouts of the run's deployed policy on tuning seeds with every step recorded: prints what
+    they say about the failures, writes the traces to <run>/rollouts_trace.npz, returns the figures."""
+    import os
+
+    import numpy as np
+
+    from bikc.config import section
+    from bikc.data.record import eval_seeds
+    from bikc.diagnose import rollout_diagnostics
+    from bikc.envs.runner import RolloutSpec, evaluate
+    from bikc.pipeline import plugin_set, run_checkpoints
+    from bikc.policy.load import build_policy
+    from bikc.progress import progress_bar
+    from bikc.registry import TASKS, to_container
+
+    ev = section(cfg, "evaluate")
+    trajectory, keypose = run_checkpoints(cfg, run)
+    policy = build_policy(ev, trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
+    loaded = [policy.generator, *([policy.predictor] if hasattr(policy, "predictor") else [])]
+    task = to_container(cfg.task)
+    stages = list(TASKS.get(task["name"], where="task.name").cls.stages)
+    seeds = eval_seeds(n, offset=ev.seed_offset, seed_set="tuning")
+    threads = max(1, (os.cpu_count() or 1) // ev.workers) if ev.workers > 1 else None
+    spec = RolloutSpec(task=task, seeds=seeds, workers=ev.workers, batch_size=ev.batch_size, threads=threads, trace=True,
+                       setup=plugin_set(cfg, [m for module in loaded for m in module.hparams.get("plugins") or []]))
+    with progress_bar(total=n, desc="traced rollouts", unit="rollout") as bar:
+        episodes = evaluate(policy, spec, advance=bar.update)["episodes"]
+    out = run / "rollouts_trace.npz"
+    tmp = out.with_name(out.name + ".tmp.npz")
+    np.savez_compressed(tmp, seeds=np.asarray(seeds), success=np.asarray([e["success"] for e in episodes]),
+                        **{f"seed{e['seed']}_{k}": v for e in episodes for k, v in e["trace"].items()})
+    tmp.replace(out)
+    rd = rollout_diagnostics(episodes, stages)
+    ok, bad = rd["successes_summary"], rd["failures_summary"]
+
+    def mm(d: dict) -> str:
+        return ", ".join(f"{k} {v:.0f} mm" for k, v in d.items() if v is not None) or "–"
+
+    def r4(v) -> str:
+        return "–" if v is None else f"{v:.4f}"
+
+    print(f"closed-loop rollouts ({n}, tuning seeds from {seeds[0]}; evaluate.* settings of the run): "
+          f"{rd['successes']} succeed; failures by the last stage reached {rd['failures_by_stages_reached'] or '–'}")
+    for name, g in (("successes", ok), ("failures", bad)):
+        print(f"  {name} ({g['rollouts']}, {g['with_a_drop']} with a drop): executed |a_t - a_(t-1)| {r4(g['action_step'])} rad, "
+              f"at a new chunk {r4(g['step_at_new_chunk'])}, within a chunk {r4(g['step_within_chunk'])}; "
+              f"lifted objects hang below the fingers by {mm(g['below_fingers_mm'])} (medians)")
+    if rd["fall_onset_median"] is not None:
+        print(f"  falls begin at step {rd['fall_onset_median']:.0f} (median); executed |a_t - a_(t-1)| over the "
+              f"{rd['window']} steps before them {r4(rd['action_step_before_falls'])} rad")
+    print(f"  per-step traces (qpos, object_state, action, fingers, new_chunk per rollout): {out}")
+    return rd
+
 
 cli = console_script(main)
 
