@@ -249,9 +249,9 @@ def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -
     row["holds"] = holds
     falls = []
     for d in e.get("drops", []):
-        k = objects.index(d["object"]) if d["object"] in objects else None
-        if k is None:
+        if d["object"] not in objects:
             continue
+        k = objects.index(d["object"])
         z = state[: d["t"] + 1, 7 * k + 2]
         top = int(np.argmax(z))
         below = np.flatnonzero(z[top:] < z[top] - fall_m)

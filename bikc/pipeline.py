@@ -37,6 +37,13 @@ def plugin_set(cfg: DictConfig, modules: Sequence[str] = ()):
     return PluginSet(tuple(str(d) for d in plugin_dirs(cfg.plugin_dirs)), tuple(dict.fromkeys([*cfg.plugins, *modules])))
 
 
+def policy_plugin_set(cfg: DictConfig, policy):
+    """:func:`plugin_set` plus the plugin modules a deployed policy's checkpoints were trained with (their
+    hyper-parameters; no second read): what its rollout workers must load."""
+    loaded = [policy.generator, *([policy.predictor] if hasattr(policy, "predictor") else [])]
+    return plugin_set(cfg, [m for module in loaded for m in module.hparams.get("plugins") or []])
+
+
 def make_run_dir(cfg: DictConfig) -> Path:
     name = cfg.run.name or time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(cfg.run.root) / cfg.task.name / cfg.method / name
@@ -421,9 +428,7 @@ def evaluate_run(cfg: DictConfig, out: Path, trajectory: Path | list[Path], keyp
         if not hasattr(policy, "predictor"):
             raise BikcError("--keypose-sampling: this policy has no keypose predictor")
         set_sampling(policy.predictor, keypose_sampling, "keypose-sampling")
-    # the plugin modules the loaded checkpoints were trained with (their hyper-parameters; no second read)
-    loaded = [policy.generator, *([policy.predictor] if hasattr(policy, "predictor") else [])]
-    setup = plugin_set(cfg, [m for module in loaded for m in module.hparams.get("plugins") or []])
+    setup = policy_plugin_set(cfg, policy)
     folder = dataset_dir(cfg)
     manifest = read_manifest(folder) if (Path(folder) / "manifest.json").is_file() else None
     start = time.time()

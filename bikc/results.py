@@ -60,11 +60,18 @@ def aggregate(blocks: Sequence[dict[str, Any]], stages: Sequence[str]) -> dict[s
     return out
 
 
+def worker_threads(workers: int) -> int | None:
+    """Torch threads per rollout worker: the cores shared out among several workers (None: one worker keeps
+    torch's default)."""
+    import os
+
+    return max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
+
+
 def evaluate_blocks(policy, task: dict[str, Any], ev: EvaluateSection, video_dir: Path | None, manifest: dict | None = None,
                     setup: Callable[[], Any] | None = None, advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
     """``ev.seeds`` blocks of ``ev.episodes`` rollouts on evaluation seeds (never demo seeds);
     ``setup`` fills the registries of the rollout workers (a :class:`bikc.plugins.PluginSet`)."""
-    import os
 
     from bikc.data.record import check_seeds_disjoint, eval_seeds
     from bikc.envs.runner import RolloutSpec, evaluate
@@ -73,7 +80,7 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: EvaluateSection, video_dir
     entry, _ = TASKS.validate(task, where="task")
     stages = list(entry.cls.stages)
     workers = ev.workers
-    threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
+    threads = worker_threads(workers)
     blocks, episodes = [], []
     for b in range(ev.seeds):
         seeds = eval_seeds(ev.episodes, offset=ev.seed_offset + b * ev.episodes, seed_set=ev.seed_set)

@@ -156,29 +156,26 @@ def main() -> int:
 def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
     """Closed-loop rollouts of the run's deployed policy on tuning seeds with every step recorded: prints what
     they say about the failures, writes the traces to <run>/rollouts_trace.npz, returns the figures."""
-    import os
-
     import numpy as np
 
     from bikc.config import section
     from bikc.data.record import eval_seeds
     from bikc.diagnose import rollout_diagnostics
     from bikc.envs.runner import RolloutSpec, evaluate
-    from bikc.pipeline import plugin_set, run_checkpoints
+    from bikc.pipeline import policy_plugin_set, run_checkpoints
     from bikc.policy.load import build_policy
     from bikc.progress import progress_bar
     from bikc.registry import TASKS, to_container
+    from bikc.results import worker_threads
 
     ev = section(cfg, "evaluate")
     trajectory, keypose = run_checkpoints(cfg, run)
     policy = build_policy(ev, trajectory, keypose, n_action_steps=cfg.trajectory.n_action_steps, seed=cfg.seed)
-    loaded = [policy.generator, *([policy.predictor] if hasattr(policy, "predictor") else [])]
     task = to_container(cfg.task)
     stages = list(TASKS.get(task["name"], where="task.name").cls.stages)
     seeds = eval_seeds(n, offset=ev.seed_offset, seed_set="tuning")
-    threads = max(1, (os.cpu_count() or 1) // ev.workers) if ev.workers > 1 else None
-    spec = RolloutSpec(task=task, seeds=seeds, workers=ev.workers, batch_size=ev.batch_size, threads=threads, trace=True,
-                       setup=plugin_set(cfg, [m for module in loaded for m in module.hparams.get("plugins") or []]))
+    spec = RolloutSpec(task=task, seeds=seeds, workers=ev.workers, batch_size=ev.batch_size, threads=worker_threads(ev.workers),
+                       trace=True, setup=policy_plugin_set(cfg, policy))
     with progress_bar(total=n, desc="traced rollouts", unit="rollout") as bar:
         episodes = evaluate(policy, spec, advance=bar.update)["episodes"]
     out = run / "rollouts_trace.npz"
