@@ -222,6 +222,34 @@ def test_ddpm_schedule_and_noising_identity():
         head.configure_sampling(steps=2)
 
 
+class _StepRecorder(torch.nn.Module):
+    """An epsilon network that predicts zero noise and records the timesteps it is called at."""
+
+    def __init__(self):
+        super().__init__()
+        self.steps: list[int] = []
+
+    def forward(self, x, t, cond):
+        self.steps.append(int(t[0]))
+        return torch.zeros_like(x)
+
+
+def test_ddim_timestep_spacing_leading_and_trailing():
+    for spacing, expected in (("leading", [90, 80, 70, 60, 50, 40, 30, 20, 10, 0]),
+                              ("trailing", [99, 89, 79, 69, 59, 49, 39, 29, 19, 9])):
+        net = _StepRecorder()
+        head = DDPMHead(DDPMConfig(timestep_spacing=spacing), net=net, sample_shape=(1, 2), cond_dim=1, total_steps=100)
+        out = head.sample(torch.zeros(4, 1))
+        assert net.steps == expected and out.shape == (4, 1, 2) and torch.isfinite(out).all()
+    # trailing starts where x is (nearly) pure noise: sqrt(abar_99) = 0.0005 against leading's sqrt(abar_90) = 0.14
+    assert DDPMConfig(timestep_spacing="trailing", num_inference_steps=3).ddim_steps() == [99, 66, 32]
+    with pytest.raises(ValueError, match="timestep_spacing"):
+        DDPMConfig(timestep_spacing="middle")
+    head = DDPMHead(DDPMConfig(), net=_StepRecorder(), sample_shape=(1, 2), cond_dim=1, total_steps=100)
+    head.configure_sampling(timestep_spacing="trailing")  # tools/eval.py --sampling timestep_spacing=trailing
+    assert head.cfg.ddim_steps()[0] == 99
+
+
 def test_a_head_without_its_contract_cannot_be_built():
     from bikc.models.heads.base import Head
 

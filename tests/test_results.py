@@ -43,12 +43,12 @@ def test_aggregate_reports_cumulative_rates_first():
     assert "| m | 100.0 | 50.0 | 25.0 | 25.0 | 5–70 |" in table
 
 
-def fake_run(root: Path, method: str, name: str, seed: int, transfers: int, n: int = 10) -> Path:
+def fake_run(root: Path, method: str, name: str, seed: int, transfers: int, n: int = 10, seed_set: str = "evaluation") -> Path:
     run = root / "transfer_cube" / method / name
     run.mkdir(parents=True)
     b = block([[True, True, i < transfers] for i in range(n)])
     res = {"task": "transfer_cube", "stages": STAGES, "method": method, "seed": seed, "aggregate": aggregate([b], STAGES),
-           "blocks": [b], "episodes": []}
+           "blocks": [b], "episodes": [], "seed_set": seed_set}
     (run / "results.json").write_text(json.dumps(res))
     return run
 
@@ -74,3 +74,14 @@ def test_compare_adds_a_mean_over_training_seeds(tmp_path):
     assert "| bikc_plus (mean of 3 seeds) | 100.0 | 100.0 | 70.0 ± 16.3 | 70.0 ± 16.3 |" in out.stdout
     assert "cp (mean" not in out.stdout  # one matching cp run: no mean row
     assert (tmp_path / "cmp_transfer_cube.png").is_file()
+
+
+def test_compare_never_averages_tuning_and_evaluation_seed_results(tmp_path):
+    fake_run(tmp_path, "cp", "e_s0", 0, 4)
+    fake_run(tmp_path, "cp", "e_s1", 1, 6)
+    fake_run(tmp_path, "cp", "t_s2", 2, 10, seed_set="tuning")
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), *map(str, (tmp_path / "transfer_cube" / "cp").iterdir()),
+                          "--out", str(tmp_path / "cmp")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "| cp (mean of 2 seeds) | 100.0 | 100.0 | 50.0 ± 10.0 |" in out.stdout  # the two evaluation-seed runs only
+    assert "| cp [tuning seeds] | 100.0 | 100.0 | 100.0 |" in out.stdout and "mean of 3" not in out.stdout

@@ -36,14 +36,15 @@ def run_seed(run: Path, res: dict) -> int | None:
 
 
 def with_seed_means(rows: list[dict]) -> list[dict]:
-    """After the runs of each method trained with several distinct seeds, a row with their mean ± std."""
+    """After the runs of each method trained with several distinct seeds, a row with their mean ± std.
+    Runs evaluated on different seed sets (tuning, evaluation) are never averaged together."""
     from bikc.results import seed_mean
 
     out: list[dict] = []
-    groups: dict[str, list[dict]] = {}
+    groups: dict[tuple[str, str | None], list[dict]] = {}
     for r in rows:
-        groups.setdefault(r["method"], []).append(r)
-    for method, group in groups.items():
+        groups.setdefault((r["method"], r["results"].get("seed_set")), []).append(r)
+    for (method, _), group in groups.items():
         out += group
         runs = [r for r in group if r.get("seed") is not None]
         if len(runs) >= 2 and len({r["seed"] for r in runs}) == len(runs):

@@ -14,3 +14,7 @@ trajectory:
   # DDIM chunks were 0.15 MSE off the demonstrations and DP never lifted the cube (0% -> 18% on tuning seeds)
   network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64, conditioning: concat, input_gain: true}
   head: {name: ddpm, num_train_steps: 100, sampler: ddim, num_inference_steps: 10}   # paper: DDIM 10 steps in sim
+  # DDIM-10 is what holds DP below the paper's Transfer figure here (tuning seeds, 300 rollouts, seed 0 of
+  # expert revision 2): DDIM-10 76.7, DDIM-100 (--sampling num_inference_steps=100) 88.0, DDPM-100
+  # (--sampling sampler=ddpm) 89.0; trailing DDIM steps (--sampling timestep_spacing=trailing) 77.0;
+  # a 1024 x 3 network 80.3 at 2.4x the training time. The paper's 10 steps stay the config.

@@ -3,7 +3,7 @@
 Training: x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) eps with a squared-cosine schedule (Nichol & Dhariwal
 2021, Eq. 17: abar(t) = cos^2(((t/T) + s) / (1 + s) * pi/2), s = 0.008, betas capped at 0.999) and an
 epsilon-prediction MSE loss. Sampling: ancestral DDPM over all T steps, or deterministic DDIM (eta = 0)
-over a configurable number of evenly spaced steps (paper: 10 in simulation).
+over a configurable number of evenly spaced steps (paper: 10 in simulation), leading or trailing.
 """
 
 from __future__ import annotations
@@ -25,6 +25,11 @@ class DDPMConfig:
     sampler: Literal["ddpm", "ddim"] = "ddim"
     num_inference_steps: int = 10  # DDIM only; DDPM always walks all num_train_steps
     clip_sample: bool = True  # clip the x0 estimate to the normalized [-1, 1] range at every step
+    # DDIM's steps: "leading" = 0, T/n, ..., T - T/n (diffusers' default, which Diffusion Policy's code
+    # uses: the first step treats pure noise as x at t = T - T/n, where sqrt(abar) = 0.14 at T = 100, n = 10);
+    # "trailing" = T - 1, T - 1 - T/n, ..., T/n - 1 (the first step where x is pure noise, sqrt(abar) = 0.0005;
+    # Lin et al. 2024, "Common diffusion noise schedules and sample steps are flawed", Table 2)
+    timestep_spacing: Literal["leading", "trailing"] = "leading"
 
     def __post_init__(self) -> None:
         if self.num_train_steps < 2:
@@ -34,6 +39,16 @@ class DDPMConfig:
                 f"num_inference_steps must lie in [1, num_train_steps={self.num_train_steps}], "
                 f"got {self.num_inference_steps}"
             )
+        if self.timestep_spacing not in ("leading", "trailing"):
+            raise ValueError(f"timestep_spacing must be 'leading' or 'trailing', got {self.timestep_spacing!r}")
+
+    def ddim_steps(self) -> list[int]:
+        """DDIM's timesteps, from the noisiest to 0-adjacent, per ``timestep_spacing``."""
+        n, t_max = self.num_inference_steps, self.num_train_steps
+        if self.timestep_spacing == "trailing":
+            return [round(t_max - i * t_max / n) - 1 for i in range(n)]
+        ratio = t_max // n
+        return [i * ratio for i in range(n)][::-1]
 
 
 def squared_cosine_betas(num_steps: int, max_beta: float = 0.999, s: float = 0.008) -> torch.Tensor:
@@ -108,13 +123,12 @@ class DDPMHead(Head):
 
     def _sample_ddim(self, x, cond):
         b = x.shape[0]
-        ratio = self.cfg.num_train_steps // self.cfg.num_inference_steps
-        steps = [i * ratio for i in range(self.cfg.num_inference_steps)][::-1]
-        for t in steps:
+        steps = self.cfg.ddim_steps()
+        for k, t in enumerate(steps):
             tt = torch.full((b,), t, device=x.device, dtype=x.dtype)
             eps = self.net(x, tt, cond)
             abar_t = self.alphas_cumprod[t]
-            prev = t - ratio
+            prev = steps[k + 1] if k + 1 < len(steps) else -1
             abar_prev = self.alphas_cumprod[prev] if prev >= 0 else torch.ones_like(abar_t)
             x0 = self._x0_from_eps(x, eps, abar_t)
             eps = (x - abar_t.sqrt() * x0) / (1 - abar_t).sqrt()  # consistent with the clipped x0
