@@ -320,7 +320,7 @@ def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     atomic_write_text(out / "fit.json", json.dumps({"steps": trainer.global_step, "metrics": metrics,
                                                      "best": trainer.checkpoint_callback.best_model_path}, indent=2) + "\n")
-    log.info("%s: %d steps; %s", name, trainer.global_step, {k: round(v, 4) for k, v in metrics.items() if k.startswith("val/")})
+    log.info("%s: %d steps; %s", name, trainer.global_step, ", ".join(f"{k} {v:.4g}" for k, v in metrics.items() if k.startswith("val/")) or "no validation")
 
 
 def stage_fit_keypose(ctx: RunContext) -> None:
