@@ -526,12 +526,15 @@ _UPSTREAM = ("seed", "task", "data", "keyposes")
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("record", stage_record),
     Stage("label", stage_label),
-    # sample_average (the mean of K draws) and the chunk execution are deployment settings: no retraining;
+    # sample_average (the mean of K draws), DDIM's timestep_spacing and the chunk execution are deployment
+    # settings: no retraining;
     # trajectory.members neither: a larger ensemble trains only the members it lacks (_missing_members)
     Stage("fit_keypose", stage_fit_keypose, inputs=(*_UPSTREAM, "keypose_predictor", "train"),
-          ignore=(*_HOW_TRAINING_RUNS, "keypose_predictor.head.sample_average"), outputs=("keypose_predictor",)),
+          ignore=(*_HOW_TRAINING_RUNS, "keypose_predictor.head.sample_average", "keypose_predictor.head.timestep_spacing"),
+          outputs=("keypose_predictor",)),
     Stage("fit_trajectory", stage_fit_trajectory, inputs=(*_UPSTREAM, "trajectory", "train"),
-          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps", "trajectory.head.sample_average", "trajectory.members"),
+          ignore=(*_HOW_TRAINING_RUNS, "trajectory.n_action_steps", "trajectory.head.sample_average", "trajectory.head.timestep_spacing",
+                  "trajectory.members"),
           outputs=("trajectory",)),
     Stage("evaluate", stage_evaluate, inputs=(*_UPSTREAM, "keypose_predictor", "trajectory", "train", "evaluate"),
           ignore=(*_HOW_TRAINING_RUNS, "evaluate.workers"), depends=("fit_keypose", "fit_trajectory"), outputs=("eval", "results.json")),
@@ -546,7 +549,8 @@ if tuple(STAGES) != STAGE_ORDER:  # pragma: no cover - the config's stage names 
 _LATER_KEYS = (("trajectory", "switch_joints", "all"), ("evaluate", "reach_joints", "all"), ("keyposes", "bimanual_merge", DEFAULT_BIMANUAL_MERGE), ("keyposes", "values", DEFAULT_KEYPOSE_VALUES),
                *(("task", k, v) for k, v in LATER_TASK_KEYS.items()), ("train", "precision", "32"),
                ("keypose_predictor", "network.smooth_basis", 0), ("trajectory", "network.smooth_basis", 0),
-               ("trajectory", "clock_steps", 0), ("trajectory", "members", 1), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1))
+               ("trajectory", "clock_steps", 0), ("trajectory", "members", 1), ("keypose_predictor", "head.sample_average", 1), ("trajectory", "head.sample_average", 1),
+               ("keypose_predictor", "head.timestep_spacing", "leading"), ("trajectory", "head.timestep_spacing", "leading"))
 
 
 def stage_key(cfg: DictConfig, stage: str) -> str | None:
