@@ -72,7 +72,6 @@ def evaluate_blocks(policy, task: dict[str, Any], ev: EvaluateSection, video_dir
                     setup: Callable[[], Any] | None = None, advance: Callable[[int], Any] | None = None) -> dict[str, Any]:
     """``ev.seeds`` blocks of ``ev.episodes`` rollouts on evaluation seeds (never demo seeds);
     ``setup`` fills the registries of the rollout workers (a :class:`bikc.plugins.PluginSet`)."""
-
     from bikc.data.record import check_seeds_disjoint, eval_seeds
     from bikc.envs.runner import RolloutSpec, evaluate
     from bikc.registry import TASKS

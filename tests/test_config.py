@@ -256,7 +256,6 @@ def test_the_mean_of_several_draws_is_a_deployment_setting_that_retrains_nothing
     old = OmegaConf.create(old)
     for stage in ("fit_keypose", "fit_trajectory", "evaluate", "report"):
         assert stage_key(base, stage) == stage_key(old, stage)
-    # a nested ignore leaves its neighbours in the key
     # DDIM's timestep spacing is a sampling setting too: trailing retrains nothing, and the runs made before
     # the setting existed keep every key
     dp = load_config("configs/state/dp.yaml")
@@ -267,5 +266,6 @@ def test_the_mean_of_several_draws_is_a_deployment_setting_that_retrains_nothing
     old_dp["trajectory"]["head"].pop("timestep_spacing")
     for stage in ("fit_trajectory", "evaluate", "report"):
         assert stage_key(dp, stage) == stage_key(OmegaConf.create(old_dp), stage)
+    # a nested ignore leaves its neighbours in the key
     colder = load_config("configs/state/bikc_plus.yaml", ["trajectory.head.sample_temperature=0.5"])
     assert stage_key(colder, "fit_trajectory") != stage_key(base, "fit_trajectory")
