@@ -26,7 +26,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from bikc.errors import BikcError, ConfigError
 from bikc.files import atomic_write_text
-from bikc.keyposes.settings import KeyposeSection, resolve_task_choice
+from bikc.keyposes.settings import KeyposeSection, resolve_task_choice, without_later_defaults
 from bikc.registry import (
     ENCODERS,
     HEADS,
@@ -494,6 +494,8 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
                 _set(resolved, base, [validate_component(registry, n, where=f"{base}[{i}]") for i, n in enumerate(nodes)])
                 continue
             _set(resolved, path, validate_component(registry, _get(resolved, path), where=path))
+        if resolved.get("keyposes") is not None:  # rule settings added later, at their default: left out (older runs' keys)
+            resolved["keyposes"]["rules"] = [without_later_defaults(r) for r in resolved["keyposes"]["rules"]]
         task_node = resolved.get("task") or {}
         task_cls = TASKS.get(task_node["name"], where="task.name").cls if task_node.get("name") else None
         if "expert_revision" in task_node and hasattr(task_cls, "resolve_expert_revision"):  # null -> the latest, saved resolved

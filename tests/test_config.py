@@ -269,3 +269,30 @@ def test_the_mean_of_several_draws_is_a_deployment_setting_that_retrains_nothing
     # a nested ignore leaves its neighbours in the key
     colder = load_config("configs/state/bikc_plus.yaml", ["trajectory.head.sample_temperature=0.5"])
     assert stage_key(colder, "fit_trajectory") != stage_key(base, "fit_trajectory")
+
+
+def test_the_grasp_keypose_settings_are_each_tasks_own_and_leave_transfer_runs_keys_as_they_were():
+    """The state configs' ``closing: task`` and ``min_gap: task`` resolve, when the config is loaded, to
+    Insertion's choice (the grasp keypose before the grippers close, min_gap 40) and to the old settings on
+    Transfer Cube, whose keys stay those of the runs made before the settings existed."""
+    from bikc.pipeline import stage_key
+
+    rules = ("keyposes.rules=[{name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}, "
+             "{name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}]")
+    for task in ("transfer_cube", "insertion"):
+        new = load_config("configs/state/bikc_plus.yaml", [f"task={task}"])
+        old = load_config("configs/state/bikc_plus.yaml", [f"task={task}", rules, "keyposes.min_gap=10"])
+        gripper = new.keyposes.rules[0]
+        if task == "transfer_cube":
+            assert "closing" not in gripper and new.keyposes.min_gap == 10
+            for stage in ("fit_keypose", "fit_trajectory", "evaluate"):
+                assert stage_key(new, stage) == stage_key(old, stage), stage
+        else:
+            assert gripper.closing == "start" and new.keyposes.min_gap == 40
+            assert stage_key(new, "fit_keypose") != stage_key(old, "fit_keypose")
+    saved = OmegaConf.to_container(load_config("configs/state/bikc_plus.yaml", ["task=insertion"]), resolve=True)
+    assert saved["keyposes"]["min_gap"] == 40  # saved resolved: a run's config.yaml holds the numbers
+    # the paper's rule on Insertion, named: the rule reads as it did before the setting existed
+    paper = load_config("configs/state/bikc_plus.yaml", ["task=insertion", "keyposes.rules.0.closing=stop", "keyposes.min_gap=10"])
+    old = load_config("configs/state/bikc_plus.yaml", ["task=insertion", rules, "keyposes.min_gap=10"])
+    assert stage_key(paper, "fit_keypose") == stage_key(old, "fit_keypose")

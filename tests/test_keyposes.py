@@ -206,6 +206,9 @@ def test_stage1_helpers():
     got = GripperEvent(GripperEventConfig(smooth_window=1, rate_threshold=0.01))(sig)
     assert got["left"] == [30]  # stops closing
     assert 50 in got["right"]  # begins to open
+    got = GripperEvent(GripperEventConfig(smooth_window=1, rate_threshold=0.01, closing="start"))(sig)
+    assert got["left"] == [20]  # the last step before it closes: fingers still open
+    assert got["right"] == [45, 51]  # begins to close; begins to open (stopping closing at 50 is not an event now)
 
 
 def test_assembly_tolerates_a_grip_flicker_at_first_contact():

@@ -80,6 +80,32 @@ def test_sim_contact_insertion_contact_phase_is_coordination(recorded):
     assert 1 in lab["modes"] and 0 in lab["modes"]
 
 
+def test_insertion_grasp_keypose_is_where_the_grippers_begin_to_close(recorded):
+    """Insertion's preset puts the grasp keypose at the last step before the grippers close (both open, the
+    arms at their grasp poses); the paper's rule (where they stop closing) puts it where the fingers have
+    stopped on peg and socket, at an opening the keypose predictor cannot know."""
+    _, ins = recorded
+    label_dataset(ins, preset("insertion", name="ins_start"))
+    (lab,) = read_sidecar(ins, "ins_start")["episodes"].values()
+    kp = np.asarray(lab["keyposes"])
+    assert len(lab["steps"]) == 4, lab["steps"]
+    assert kp[1, 6] > 0.9 and kp[1, 13] > 0.9, kp[1]  # both grippers still open
+    assert kp[2, 6] < 0.8 and kp[2, 13] < 0.5, kp[2]  # closed on socket and peg at the next keypose
+    rules = [{"name": "gripper_event", "source": "action", "smooth_window": 5, "rate_threshold": 0.01},
+             {"name": "ee_stall", "source": "action", "smooth_window": 5, "speed_threshold": 0.02, "min_moving_steps": 20}]
+    label_dataset(ins, preset("insertion", name="ins_stop", rules=rules, min_gap=10))
+    (stop,) = read_sidecar(ins, "ins_stop")["episodes"].values()
+    assert len(stop["steps"]) == 4 and stop["steps"][1] >= lab["steps"][1] + 15, (stop["steps"], lab["steps"])
+    assert np.asarray(stop["keyposes"])[1, 13] < 0.9  # the right fingers part-way closed on the peg
+    # "task" in a section resolves against the task: Insertion's choices, the defaults for Transfer Cube
+    node = {"rules": [{**rules[0], "closing": "task"}, rules[1]], "min_gap": "task"}
+    ins_node, tc_node = resolve_task_choice(node, "insertion"), resolve_task_choice(node, "transfer_cube")
+    assert ins_node["rules"][0]["closing"] == "start" and ins_node["min_gap"] == 40
+    assert tc_node["rules"] == rules and tc_node["min_gap"] == 10  # as the rules read before the setting existed
+    with pytest.raises(Exception, match=r"rules\[0\].closing is 'task' but no task was given"):
+        validate_section(node).sidecar_name()
+
+
 def test_union_merge_and_gripper_identifier(recorded):
     tc, _ = recorded
     path, _ = label_dataset(tc, preset("transfer_cube", identifier={"name": "gripper"}, merge={"name": "union"}))

@@ -172,6 +172,10 @@ class AlohaTask:
     # keyposes.bimanual_merge: task resolves to this: "next" (an arm's keypose merged into the other arm's
     # later one heads for its next keypose) or "share" (bikc/keyposes/settings.py)
     bimanual_merge: str = "next"  # bikc.keyposes.settings.DEFAULT_BIMANUAL_MERGE (not imported: an import cycle)
+    # keyposes.min_gap: task and a gripper_event rule's closing: task resolve to these (bikc/keyposes/settings.py;
+    # not imported: an import cycle)
+    keypose_min_gap: int = 10
+    gripper_closing: str = "stop"
     # data.dart: task resolves to this: the std (rad) of the DART-style offset on the expert's replay
     dart: float = 0.0
     # the revisions of the scripted expert (task.expert_revision picks one; the last is the default); a

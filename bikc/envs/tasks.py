@@ -130,6 +130,14 @@ class Insertion(AlohaTask):
     # grasp came first gets a later keypose (lift or the insertion pose) as its part of keypose 1 in some
     # demonstrations and its grasp in others; "share" keeps it the arm's own state at the grasp step.
     bimanual_merge = "share"
+    # The grasp keypose where the grippers begin to close (keyposes.rules' gripper_event closing: task): the
+    # arms at their grasp poses, the fingers open. Where they stop closing (the paper's rule) the fingers
+    # have jammed on peg and socket at an opening that varies from one demonstration to the next (right
+    # gripper 0.33-0.87 until the lift pulls the peg in) and the keypose predictor can only guess it. The
+    # arm's stall, detected 6-30 steps late while the fingers close, would add a keypose then: min_gap 40
+    # keeps one keypose per arm there.
+    gripper_closing = "start"
+    keypose_min_gap = 40
     # DART-style demonstrations (data.dart: task): the expert's replay drifts by a smooth 0.01 rad offset
     # and its recorded targets lead back; measured with the state BiKC+ on the tuning seeds, insert 53.3 -> 64.3%
     dart = 0.01

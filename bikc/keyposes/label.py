@@ -28,6 +28,7 @@ from bikc.keyposes.settings import (  # noqa: F401  - KeyposeSection, resolve_ta
     KeyposeSection,
     resolve_task_choice,
     validate_section,
+    without_later_defaults,
 )
 from bikc.registry import KEYPOSE_RULES, MERGE_STRATEGIES, MODE_IDENTIFIERS
 
@@ -79,6 +80,7 @@ def stored_settings(section: KeyposeSection) -> dict[str, Any]:
     from bikc.keyposes.vlm import redact_url
 
     out = dataclasses.asdict(section)
+    out["rules"] = [without_later_defaults(r) for r in out.get("rules") or []]  # likewise (closing: stop)
     if out.get("bimanual_merge") == DEFAULT_BIMANUAL_MERGE:  # the default: sidecars written before the setting existed stay valid
         out.pop("bimanual_merge")
     if out.get("values") == DEFAULT_KEYPOSE_VALUES:  # likewise

@@ -81,24 +81,36 @@ class GripperEventConfig:
     source: Literal["action", "qpos"] = "action"
     smooth_window: int = 5
     rate_threshold: float = 0.01  # normalized gripper units per step
+    # the closing event: where the gripper stops closing (stop: the paper's rule, the default) or the last
+    # step before it begins to close (start: the arm at its grasp pose, the fingers still open, so the
+    # keypose's gripper value is the open gripper's and not wherever the closing fingers stopped on the
+    # object); task: the task's choice (keyposes.min_gap's comment, bikc/keyposes/settings.py)
+    closing: Literal["stop", "start", "task"] = "stop"
 
 
 @KEYPOSE_RULES.register("gripper_event", config=GripperEventConfig)
 class GripperEvent:
-    """Keypose where the gripper begins to open or stops closing."""
+    """Keypose where the gripper begins to open or stops closing (or, with ``closing: start``, begins to close)."""
 
     def __init__(self, cfg: GripperEventConfig, **_: object) -> None:
         self.cfg = cfg
 
     def __call__(self, sig: EpisodeSignals) -> dict[str, list[int]]:
+        if self.cfg.closing == "task":
+            from bikc.errors import ConfigError
+
+            raise ConfigError("gripper_event: closing is 'task' but was never resolved against a task; give stop or start")
         out = {}
         for arm in ARMS:
             g = smooth(sig.joints(self.cfg.source)[:, GRIPPER_INDEX[arm]], self.cfg.smooth_window)
             rate = np.diff(g, prepend=g[0])
             opening = rate > self.cfg.rate_threshold
             closing = rate < -self.cfg.rate_threshold
-            stops_closing = [t for t in onsets(~closing) if t > 0 and closing[t - 1]]
-            out[arm] = sorted(onsets(opening) + stops_closing)
+            if self.cfg.closing == "start":
+                closes = [t - 1 for t in onsets(closing)]  # the last step before the gripper moves
+            else:
+                closes = [t for t in onsets(~closing) if t > 0 and closing[t - 1]]
+            out[arm] = sorted(onsets(opening) + closes)
         return out
 
 

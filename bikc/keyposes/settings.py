@@ -11,6 +11,19 @@ BIMANUAL_MERGES = ("next", "share")
 DEFAULT_BIMANUAL_MERGE = "next"
 KEYPOSE_VALUES = ("qpos", "action")  # keyposes.values
 DEFAULT_KEYPOSE_VALUES = "qpos"
+DEFAULT_MIN_GAP = 10  # keyposes.min_gap of a task that names none (min_gap: task)
+DEFAULT_GRIPPER_CLOSING = "stop"  # gripper_event's closing of a task that names none (closing: task)
+# rule settings added after runs and sidecars existed: at these values a rule leaves them out, so it reads
+# (in saved configs, stage keys and sidecars) as it did before
+LATER_RULE_DEFAULTS = {"gripper_event": {"closing": DEFAULT_GRIPPER_CLOSING}}
+
+
+def without_later_defaults(rule: Any) -> Any:
+    """A rule's node without the settings of LATER_RULE_DEFAULTS that sit at their default."""
+    later = LATER_RULE_DEFAULTS.get(rule.get("name")) if isinstance(rule, dict) else None
+    if not later:
+        return rule
+    return {k: v for k, v in rule.items() if not (k in later and v == later[k])}
 
 
 def _node(name: str, **kw: Any) -> Any:
@@ -25,7 +38,11 @@ class KeyposeSection:
     rules: list[dict[str, Any]] = field(
         default_factory=lambda: [{"name": "gripper_event"}, {"name": "ee_stall"}]
     )
-    min_gap: int = 10  # steps between two keyposes of one arm
+    # Steps between two keyposes of one arm (within a cluster the earliest survives). "task": the task's
+    # own choice (its class attribute ``keypose_min_gap``: 40 on Insertion, 10 elsewhere), resolved like
+    # bimanual_merge below. A gripper_event rule's ``closing: task`` is resolved the same way (the class
+    # attribute ``gripper_closing``: start on Insertion, stop elsewhere; bikc/keyposes/rules.py).
+    min_gap: int | str = DEFAULT_MIN_GAP
     # Steps between two bimanual keyposes (after merging both arms'): closer ones merge into the later
     # one. 1 keeps every merged keypose (two arms' events 2 steps apart make a 2-step sub-stage).
     bimanual_min_gap: int = 1
@@ -51,7 +68,9 @@ class KeyposeSection:
     name: str | None = None  # sidecar name; default "<identifier>-<merge>" (+ "-share", + "-action")
 
     def __post_init__(self) -> None:
-        if self.min_gap < 1 or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
+        if isinstance(self.min_gap, str) and self.min_gap != "task":
+            raise ValueError(f"keyposes.min_gap is a number of steps (>= 1) or 'task' (the task's choice), got {self.min_gap!r}")
+        if (not isinstance(self.min_gap, str) and self.min_gap < 1) or self.bimanual_min_gap < 1 or self.fill_gap < 0 or self.handover_max_gap < 0:
             raise ValueError("min_gap and bimanual_min_gap must be >= 1, fill_gap and handover_max_gap >= 0")
         if self.values not in KEYPOSE_VALUES:
             raise ValueError(f"keyposes.values is 'qpos' (the observed joint state) or 'action' (the commanded targets), got {self.values!r}")
@@ -62,12 +81,16 @@ class KeyposeSection:
             raise ValueError(f"principles are 1, 2 and 3; got {bad}")
 
     def check_resolved(self) -> None:
-        """Refuse a ``bimanual_merge: task`` that was never resolved against a task (resolve_task_choice)."""
-        if self.bimanual_merge == "task":
+        """Refuse a ``task`` choice (bimanual_merge, min_gap, a rule's closing) that was never resolved
+        against a task (resolve_task_choice)."""
+        unresolved = [name for name, value in (("bimanual_merge", self.bimanual_merge), ("min_gap", self.min_gap)) if value == "task"]
+        unresolved += [f"rules[{i}].closing" for i, rule in enumerate(self.rules) if isinstance(rule, dict) and rule.get("closing") == "task"]
+        if unresolved:
             from bikc.errors import ConfigError
 
-            raise ConfigError("keyposes.bimanual_merge is 'task' but no task was given to resolve it against: "
-                              "set it to 'next' or 'share', or load the section with its task")
+            raise ConfigError(f"keyposes: {', '.join(unresolved)} is 'task' but no task was given to resolve it against: "
+                              "give a value (bimanual_merge: next or share; min_gap: a number; closing: stop or start), "
+                              "or load the section with its task")
 
     def sidecar_name(self) -> str:
         self.check_resolved()
@@ -86,9 +109,24 @@ def task_bimanual_merge(task: str | None) -> str:
 
 
 def resolve_task_choice(node: dict[str, Any], task: str | None) -> dict[str, Any]:
-    """``node`` (a keyposes section as a mapping) with ``bimanual_merge: task`` replaced by the task's choice."""
+    """``node`` (a keyposes section as a mapping) with its ``task`` choices replaced by the task's:
+    ``bimanual_merge``, ``min_gap`` and a gripper_event rule's ``closing`` (at the default, stop, given or
+    resolved, the key is dropped, so a rule reads as it did before the setting existed)."""
+    from bikc.plugins import load_builtins
+    from bikc.registry import task_default
+
     if node.get("bimanual_merge") == "task":
         node = {**node, "bimanual_merge": task_bimanual_merge(task)}
+    if node.get("min_gap") == "task":
+        load_builtins()
+        node = {**node, "min_gap": int(task_default(task, "keypose_min_gap", DEFAULT_MIN_GAP))}
+    rules = node.get("rules")
+    if isinstance(rules, list):
+        if any(isinstance(r, dict) and r.get("closing") == "task" for r in rules):
+            load_builtins()
+            closing = str(task_default(task, "gripper_closing", DEFAULT_GRIPPER_CLOSING))
+            rules = [{**r, "closing": closing} if isinstance(r, dict) and r.get("closing") == "task" else r for r in rules]
+        node = {**node, "rules": [without_later_defaults(r) for r in rules]}
     return node
 
 

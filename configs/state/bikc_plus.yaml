@@ -29,10 +29,20 @@ data:
   workers: 2
 
 keyposes:                # paper Sec. IV-B
+  # closing and min_gap: task, each task's choice. Insertion (a deliberate deviation from the paper's rule,
+  # measured): the grasp keypose is the last step before the grippers begin to close (closing: start; the
+  # arms at their grasp poses, the fingers open) instead of where they stop closing (the paper's "stops
+  # closing", closing: stop), where the fingers have jammed on peg and socket at an opening that varies
+  # (right gripper 0.33-0.87) and the keypose predictor can only guess it; min_gap 40 keeps the arm's stall,
+  # detected 6-30 steps late while the fingers close, from adding a keypose. Tuning seeds, 300 rollouts a
+  # training seed: insert 74.3 / 64.0 / 75.0 -> 80.3 / 73.0 / 84.0 (71.1 -> 79.1; CP 79.0); evaluation
+  # seeds, 50 a training seed: 70 / 78 / 86 -> 72 / 68 / 90 (78.0 -> 76.7, within their spread). Transfer
+  # Cube keeps the paper's rule (closing: stop, min_gap: 10). The paper's rule on Insertion:
+  # keyposes.rules.0.closing=stop keyposes.min_gap=10.
   rules:
-    - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01}
+    - {name: gripper_event, source: action, smooth_window: 5, rate_threshold: 0.01, closing: task}
     - {name: ee_stall, source: action, smooth_window: 5, speed_threshold: 0.02, min_moving_steps: 20}
-  min_gap: 10
+  min_gap: task          # steps between two keyposes of one arm: 40 on Insertion, 10 elsewhere
   bimanual_min_gap: 70   # merged keyposes closer than this merge into the later one: start / grasp / handover /
                          # end on Transfer (the paper's structure) instead of 2-step micro sub-stages; 1 = none
   bimanual_merge: task   # the merged arm's part of the survivor: the task's choice, share on Insertion (each arm's
