@@ -239,6 +239,16 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert min(map(int, by)) >= 1 and sum(row["samples"] for row in by.values()) == diag["keypose_predictor"]["samples"]
     assert "next keypose 1 (" in out.stdout
     assert diag["labels"]["episodes"] == 3 and diag["labels"]["substages"] > 0
+    # labels that another config has written into the shared dataset since: refused, as training refuses them
+    (side,) = (tmp_path / "data").glob("*/keyposes/sim_contact-coordination.json")
+    original = side.read_text()
+    stored = json.loads(original)
+    stored["settings"]["min_gap"] += 1
+    side.write_text(json.dumps(stored))
+    bad = fit("--run", str(run), "--draws", "2", tool="diagnose.py")
+    assert bad.returncode != 0 and "were written with other settings than this run's (keyposes.min_gap differ)" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    side.write_text(original)
     out = fit(str(run.parent), "--out", str(tmp_path / "cmp" / "table"), tool="compare.py")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "## transfer_cube" in out.stdout and "| bikc_plus |" in out.stdout
