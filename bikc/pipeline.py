@@ -88,17 +88,18 @@ def labels_name(cfg: DictConfig) -> str | None:
     return section(cfg, "keyposes").sidecar_name() if cfg.keyposes is not None else None
 
 
-def check_labels_current(cfg: DictConfig, folder: Path) -> None:
+def check_labels_current(cfg: DictConfig, folder: Path) -> dict:
     """Refuse to train on keypose labels written with other settings than this config's: datasets are shared
     between runs, and a run with other rules that labels the same folder later (or at the same time)
-    rewrites the sidecar this run's label stage left."""
+    rewrites the sidecar this run's label stage left. Returns the sidecar (read once)."""
     from bikc.data.shards import DataError
     from bikc.data.sidecar import read_sidecar, sidecar_path
     from bikc.keyposes.label import stored_settings, validate_section
 
     settings = validate_section(section(cfg, "keyposes"))
     name = settings.sidecar_name()
-    have = read_sidecar(folder, name).get("settings")
+    stored = read_sidecar(folder, name)
+    have = stored.get("settings")
     want = stored_settings(settings)
     if have != want:
         keys = sorted(k for k in set(want) | set(have or {}) if (have or {}).get(k) != want.get(k))
@@ -106,6 +107,7 @@ def check_labels_current(cfg: DictConfig, folder: Path) -> None:
                         f"run's (keyposes.{', keyposes.'.join(keys)} differ): another run has labelled {folder} "
                         f"since; run this config's label stage again (tools/fit.py relabels by itself, or "
                         f"--force label), or give one of the two configs its own keyposes.name")
+    return stored
 
 
 def check_dataset_matches(cfg: DictConfig, folder: Path, manifest: dict) -> None:

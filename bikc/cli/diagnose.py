@@ -51,7 +51,6 @@ def main() -> int:
     from bikc.config import load_config, raw_plugins, section
     from bikc.data.datamodule import episode_keys, split_keys
     from bikc.data.shards import read_episodes
-    from bikc.data.sidecar import read_sidecar
     from bikc.diagnose import action_step, keypose_diagnostics, label_replay, trajectory_diagnostics
     from bikc.errors import BikcError
     from bikc.pipeline import check_labels_current, dataset_dir, labels_name, member_dir
@@ -90,9 +89,8 @@ def main() -> int:
     chosen = val_keys if args.split == "val" else train_keys[: len(val_keys)]
     held_out = [ep for ep in read_episodes(folder) if ep.key in set(chosen)]
     sidecar = labels_name(cfg)
-    if sidecar:
-        check_labels_current(cfg, folder)  # the dataset's labels may be another config's since (a shared folder)
-    labels = read_sidecar(folder, sidecar)["episodes"] if sidecar else None
+    # the dataset's labels may be another config's since (a shared folder): refused as training refuses them
+    labels = check_labels_current(cfg, folder)["episodes"] if sidecar else None
     eps = ev.eps
     report: dict = {"run": str(args.run), "member": args.member, "split": args.split, "episodes": chosen, "eps": eps}
     what = "held-out" if args.split == "val" else "training"

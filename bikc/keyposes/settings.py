@@ -99,32 +99,28 @@ class KeyposeSection:
         return self.name or default
 
 
-def task_bimanual_merge(task: str | None) -> str:
-    """The ``bimanual_merge`` a task asks for (its class attribute; "next" for a task without one)."""
+def task_choice(task: str | None, attribute: str, default: Any) -> Any:
+    """What a task asks for where a keyposes setting says ``task``: its class attribute ``attribute``
+    (``bimanual_merge``, ``keypose_min_gap``, ``gripper_closing``), ``default`` for a task without one."""
     from bikc.plugins import load_builtins
     from bikc.registry import task_default
 
     load_builtins()
-    return str(task_default(task, "bimanual_merge", DEFAULT_BIMANUAL_MERGE))
+    return task_default(task, attribute, default)
 
 
 def resolve_task_choice(node: dict[str, Any], task: str | None) -> dict[str, Any]:
     """``node`` (a keyposes section as a mapping) with its ``task`` choices replaced by the task's:
     ``bimanual_merge``, ``min_gap`` and a gripper_event rule's ``closing`` (at the default, stop, given or
     resolved, the key is dropped, so a rule reads as it did before the setting existed)."""
-    from bikc.plugins import load_builtins
-    from bikc.registry import task_default
-
     if node.get("bimanual_merge") == "task":
-        node = {**node, "bimanual_merge": task_bimanual_merge(task)}
+        node = {**node, "bimanual_merge": str(task_choice(task, "bimanual_merge", DEFAULT_BIMANUAL_MERGE))}
     if node.get("min_gap") == "task":
-        load_builtins()
-        node = {**node, "min_gap": int(task_default(task, "keypose_min_gap", DEFAULT_MIN_GAP))}
+        node = {**node, "min_gap": int(task_choice(task, "keypose_min_gap", DEFAULT_MIN_GAP))}
     rules = node.get("rules")
     if isinstance(rules, list):
         if any(isinstance(r, dict) and r.get("closing") == "task" for r in rules):
-            load_builtins()
-            closing = str(task_default(task, "gripper_closing", DEFAULT_GRIPPER_CLOSING))
+            closing = str(task_choice(task, "gripper_closing", DEFAULT_GRIPPER_CLOSING))
             rules = [{**r, "closing": closing} if isinstance(r, dict) and r.get("closing") == "task" else r for r in rules]
         node = {**node, "rules": [without_later_defaults(r) for r in rules]}
     return node
