@@ -138,8 +138,9 @@ class TrajectorySection:
     # Beyond the paper: > 0 adds the steps since the current sub-stage began (the last keypose switch; the
     # episode start for a flat policy), min(tau, clock_steps) / clock_steps, to the generator's condition.
     # The scripted experts follow a timetable that the observation does not show while an arm holds still;
-    # 0: not given (the paper).
-    clock_steps: int = 0
+    # 0: not given (the paper). "task": the task's own choice (its class attribute ``generator_clock_steps``),
+    # resolved when the run config is validated (the saved config.yaml holds the number).
+    clock_steps: int | str = 0
     # Beyond the paper: train this many generators, member i with seed + 1000 i (member 0 in trajectory/, the
     # others in trajectory/member-<i>/), and deploy them as one ensemble executing the mean of their chunks
     # (as tools/eval.py --trajectory A --trajectory B). 1: one generator (the paper).
@@ -148,7 +149,10 @@ class TrajectorySection:
     def __post_init__(self) -> None:
         if self.members < 1:
             raise ValueError(f"trajectory.members must be >= 1 (1: one generator, the paper), got {self.members}")
-        if self.clock_steps < 0:
+        if isinstance(self.clock_steps, str) and self.clock_steps != "task":
+            raise ValueError(f"trajectory.clock_steps is a number of steps (>= 0; 0: no sub-stage clock) or 'task' "
+                             f"(the task's choice), got {self.clock_steps!r}")
+        if not isinstance(self.clock_steps, str) and self.clock_steps < 0:
             raise ValueError(f"trajectory.clock_steps must be >= 0 (0: no sub-stage clock), got {self.clock_steps}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"trajectory.max_steps must be >= 1 (or null), got {self.max_steps}")
@@ -485,6 +489,8 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
             resolved["keyposes"] = resolve_task_choice(resolved["keyposes"], resolved["task"].get("name"))
         if resolved["data"].get("dart") == "task":  # data.dart: task -> the task's std, saved resolved
             resolved["data"]["dart"] = float(task_default(resolved["task"].get("name"), "dart", 0.0))
+        if (resolved.get("trajectory") or {}).get("clock_steps") == "task":  # the same for the sub-stage clock
+            resolved["trajectory"]["clock_steps"] = int(task_default(resolved["task"].get("name"), "generator_clock_steps", 0))
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)

@@ -32,8 +32,12 @@ from bikc.robot import ARM, ARM_JOINT_IDX
 def _spec_for(module: torch.nn.Module, mode: str, folder: str, labels: str | None) -> DataSpec:
     inputs = ModelInputs.of(module)
     horizon = int(getattr(module, "horizon", 16))
+    # a generator's sub-stages as it was trained on them (reach-aligned with trajectory.switch_eps)
+    section = getattr(module, "section", None) if mode == "trajectory" else None
+    switch = ({"switch_eps": section.switch_eps, "switch_pad": section.switch_pad, "switch_joints": section.switch_joints}
+              if section is not None and getattr(section, "switch_eps", None) is not None else {})
     return DataSpec(folder=folder, mode=mode, labels=labels, cameras=list(inputs.cameras) or None,
-                    obs_horizon=inputs.obs_horizon, horizon=horizon, use_object_state=inputs.use_object_state)
+                    obs_horizon=inputs.obs_horizon, horizon=horizon, use_object_state=inputs.use_object_state, **switch)
 
 
 def _batches(samples: Sequence[dict[str, Any]], keys: Iterable[str], size: int):
@@ -142,6 +146,7 @@ def trajectory_diagnostics(generator, episodes: Sequence[Episode], labels: dict 
     gen = torch.Generator().manual_seed(seed)
     rand, det, target = [], [], []
     keys = ("state", "keypose_next") if use_kp else ("state",)
+    keys += ("stage_time",) if getattr(generator, "clock_steps", 0) else ()  # a sub-stage clock's input
     for part, b in _batches(samples, keys, 512):
         rand.append(np.stack([generator.predict_chunk(b, generator=gen).numpy() for _ in range(draws)], axis=1))
         ctx = _with_temperature(generator.head, 0.0)

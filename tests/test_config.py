@@ -159,6 +159,29 @@ def test_data_dart_task_resolves_to_each_tasks_choice(tmp_path):
         load_config(state, ["data.noise=.inf"])
 
 
+def test_the_sub_stage_clock_is_each_tasks_choice_for_bikc_plus_only(tmp_path):
+    """trajectory.clock_steps: task in the state BiKC+ config: Insertion's 200, none on Transfer (whose runs keep
+    their keys); the baselines built on that config set none; the value is saved resolved."""
+    from bikc.models.trajectory_generator import TrajectoryGenerator
+    from bikc.pipeline import stage_key
+    from bikc.plugins import load_plugins
+
+    load_plugins([REPO / "plugins"], entry_points=False)  # bikc_flow uses the flow-matching plugin
+    state = REPO / "configs/state/bikc_plus.yaml"
+    transfer, insertion = load_config(state), load_config(state, ["task=insertion"])
+    assert transfer.trajectory.clock_steps == 0 and insertion.trajectory.clock_steps == 200
+    assert stage_key(transfer, "fit_trajectory") == stage_key(load_config(state, ["trajectory.clock_steps=0"]), "fit_trajectory")
+    assert stage_key(insertion, "fit_trajectory") != stage_key(load_config(state, ["task=insertion", "trajectory.clock_steps=0"]), "fit_trajectory")
+    assert load_config(save_config(insertion, tmp_path / "run")).trajectory.clock_steps == 200  # the number, not "task"
+    for method in ("cp", "act", "dp", "bikc", "bikc_flow"):
+        assert load_config(REPO / f"configs/state/{method}.yaml", ["task=insertion"]).trajectory.clock_steps == 0, method
+    with pytest.raises(ConfigError, match="trajectory.clock_steps is a number of steps .* got 'soon'"):
+        load_config(state, ["trajectory.clock_steps=soon"])
+    with pytest.raises(ConfigError, match="'task' is resolved to a number when a run config loads"):
+        TrajectoryGenerator({"keypose": "next", "clock_steps": "task", "encoder": {"name": "state"}, "network": {"name": "mlp"},
+                             "head": {"name": "consistency"}}, {}, {})
+
+
 def test_bad_files(tmp_path):
     with pytest.raises(ConfigError, match="config file not found"):
         load_config(tmp_path / "nope.yaml")

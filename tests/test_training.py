@@ -88,6 +88,14 @@ def test_the_sub_stage_clock_counts_steps_since_the_sub_stage_began_and_conditio
     assert (early[:, -15] == -1).all() and (late[:, -15] == 1).all()  # 0 -> -1, clamped at clock_steps -> 1
     with pytest.raises(KeyError, match="clock_steps"):
         gen.condition({k: v for k, v in batch.items() if k != "stage_time"})
+    # tools/diagnose.py's generator figures give such a generator its clock, on the sub-stages it trained on
+    from bikc.diagnose import _spec_for, trajectory_diagnostics
+
+    out = trajectory_diagnostics(gen, [ep], labels, str(shard), LABELS, draws=1, stride=50)
+    assert out["samples"] == len(range(0, ep.length, 50)) and np.isfinite(out["random"]["action_mse"])
+    aligned = TrajectoryGenerator({"keypose": "next", "horizon": 16, "encoder": enc, "network": net, "head": {"name": "consistency"},
+                                   "switch_eps": 0.06}, spec, dm.stats, train)
+    assert _spec_for(aligned, "trajectory", str(shard), LABELS).switch_eps == 0.06 and _spec_for(gen, "trajectory", str(shard), LABELS).switch_eps is None
 
 
 def test_split_is_by_episode_and_normalization_uses_training_data_only(shard):

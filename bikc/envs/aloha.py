@@ -178,6 +178,8 @@ class AlohaTask:
     gripper_closing: str = "stop"
     # data.dart: task resolves to this: the std (rad) of the DART-style offset on the expert's replay
     dart: float = 0.0
+    # trajectory.clock_steps: task resolves to this (0: no sub-stage clock for the trajectory generator)
+    generator_clock_steps: int = 0
     # the revisions of the scripted expert (task.expert_revision picks one; the last is the default); a
     # task with more than one takes ``revision=`` in expert_plan
     expert_revisions: tuple[int, ...] = (1,)

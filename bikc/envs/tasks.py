@@ -141,6 +141,11 @@ class Insertion(AlohaTask):
     # DART-style demonstrations (data.dart: task): the expert's replay drifts by a smooth 0.01 rad offset
     # and its recorded targets lead back; measured with the state BiKC+ on the tuning seeds, insert 53.3 -> 64.3%
     dart = 0.01
+    # trajectory.clock_steps: task (the state BiKC+ config): the steps since the last keypose switch are an input
+    # of the trajectory generator, up to 200. Both arms slow almost to a stop where they meet and restart slowly
+    # (the expert's 20-step hold there); without the clock a learned generator that arrives where the expert
+    # stood often stays until the episode ends (README, "Insertion's sub-stage clock").
+    generator_clock_steps = 200
     PEG_Z = 0.01
     SOCKET_Z = 0.022
     expert_plan = staticmethod(insertion_plan)

@@ -14,6 +14,7 @@ import torch
 import torchmetrics
 
 from bikc.config import TrajectorySection
+from bikc.errors import ConfigError
 from bikc.models.common import (
     JOINTS,
     adamw_with_cosine,
@@ -47,6 +48,9 @@ class TrajectoryGenerator(L.LightningModule):
         self.hparams["components"] = component_modules(model)  # which plugin modules a checkpoint needs
         self.hparams["level"] = self.level  # which class rebuilds this checkpoint
         self.section: TrajectorySection = model_section(TrajectorySection, model, "trajectory")
+        if isinstance(self.section.clock_steps, str):
+            raise ConfigError("trajectory.clock_steps: 'task' is resolved to a number when a run config loads "
+                              "(bikc.config.load_config); a model section built by hand needs the number")
         self.settings = train_settings(train)
         self.use_keypose = self.section.keypose != "none"
         self.horizon = self.section.horizon

@@ -11,6 +11,7 @@ trajectory:
   keypose: none
   switch_eps: null       # no keyposes, no sub-stages
   max_steps: null        # train.max_steps (6000)
+  clock_steps: 0         # no clock (BiKC+'s sub-stage clock is not ACT's)
   network: {name: act_transformer, d_model: 128, nhead: 4, dim_feedforward: 512, n_encoder_layers: 2, n_decoder_layers: 3, first_decoder_layer_only: false, dropout: 0.1}
   head: {name: cvae, latent_dim: 32, kl_weight: 10.0, d_model: 128, nhead: 4, dim_feedforward: 512, n_encoder_layers: 2, inference_latent: zero}
 evaluate:

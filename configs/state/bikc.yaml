@@ -12,3 +12,4 @@ keypose_predictor:
   head: {name: regression}   # BiKC: a deterministic keypose predictor
 trajectory:
   network: {hidden_dims: [512, 512, 512]}
+  clock_steps: 0         # BiKC+'s sub-stage clock on Insertion is not measured for BiKC

@@ -10,5 +10,6 @@ keypose_predictor:
   max_steps: null        # train.max_steps (6000)
 trajectory:
   max_steps: null
+  clock_steps: 0         # BiKC+'s sub-stage clock on Insertion is not measured with this head
   network: {name: mlp, hidden_dims: [512, 512, 512], step_embed_dim: 64, input_gain: false}   # 16x faster than a small UNet on CPU
   head: {name: flow_matching, steps: 4, time_sampling: uniform}   # plugins/flow_matching.py

@@ -96,6 +96,13 @@ trajectory:
   # 47 / 75% (38 / 68% with chunks padded at the labelled step: switch_pad: label). null: the paper's.
   switch_eps: 0.06
   switch_pad: reach
+  # Beyond the paper, each task's choice (task: Insertion 200, elsewhere 0 = none): the steps since the last
+  # keypose switch, up to 200, are an input of the generator. On Insertion both arms slow almost to a stop
+  # where they meet (the expert's 20-step hold) and restart slowly; without the clock, 7 of 16 failures in 100
+  # tuning rollouts (seed 0) stay there until the episode ends. Tuning seeds, 300 rollouts a training seed,
+  # the same keypose predictors: insert 80.3 / 73.0 / 84.0 -> 90.0 / 81.7 / 90.7 (79.1 -> 87.5). Transfer
+  # (an earlier config, 3 seeds): 65.9 -> 66.3, not used there. 0: the paper's generator.
+  clock_steps: task
 
 train:
   batch_size: 64

@@ -14,5 +14,6 @@ trajectory:
   keypose: none          # a flat policy: no keypose condition
   switch_eps: null       # no keyposes, no sub-stages
   max_steps: null        # train.max_steps: CP has one level
+  clock_steps: 0         # not BiKC+'s sub-stage clock (a flat policy's would be the episode clock; measured as a variant)
 train:
   max_steps: 20000       # BiKC+'s generator budget (the earlier recipe: 6000)

@@ -9,6 +9,7 @@ keypose_predictor: null
 trajectory:
   keypose: none
   switch_eps: null       # no keyposes, no sub-stages
+  clock_steps: 0         # no clock (BiKC+'s sub-stage clock is not DP's)
   max_steps: 20000       # 41% transfer on tuning seeds against 18% at 6000 steps
   # input_gain: epsilon prediction needs a near-identity map of x_t at high noise; without it the MLP's
   # DDIM chunks were 0.15 MSE off the demonstrations and DP never lifted the cube (0% -> 18% on tuning seeds)
