@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bikc.data.datamodule import DataSpec, EpisodeSamples, substage_index
+from bikc.data.datamodule import DataSpec, EpisodeSamples, sub_stage_fields, substage_index
 from bikc.data.shards import Episode
 from bikc.policy.base import ModelInputs
 from bikc.reach import keypose_reached
@@ -34,8 +34,7 @@ def _spec_for(module: torch.nn.Module, mode: str, folder: str, labels: str | Non
     horizon = int(getattr(module, "horizon", 16))
     # a generator's sub-stages as it was trained on them (reach-aligned with trajectory.switch_eps)
     section = getattr(module, "section", None) if mode == "trajectory" else None
-    switch = ({"switch_eps": section.switch_eps, "switch_pad": section.switch_pad, "switch_joints": section.switch_joints}
-              if section is not None and getattr(section, "switch_eps", None) is not None else {})
+    switch = sub_stage_fields(section) if section is not None else {}
     return DataSpec(folder=folder, mode=mode, labels=labels, cameras=list(inputs.cameras) or None,
                     obs_horizon=inputs.obs_horizon, horizon=horizon, use_object_state=inputs.use_object_state, **switch)
 

@@ -254,7 +254,7 @@ def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
     import torch
 
     from bikc.cpu import set_threads, warn_if_cores_busy
-    from bikc.data.datamodule import BikcDataModule, DataSpec
+    from bikc.data.datamodule import BikcDataModule, DataSpec, sub_stage_fields
     from bikc.files import atomic_write_text
     from bikc.models.levels import LEVELS
     from bikc.models.training import make_trainer
@@ -279,8 +279,7 @@ def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
         obs_horizon=sec.obs_horizon, horizon=sec.horizon if trajectory else DataSpec.horizon,
         use_object_state=sec.use_object_state, val_episodes=train.val_episodes, batch_size=train.batch_size,
         num_workers=train.num_workers, shuffle_buffer=train.shuffle_buffer, seed=seed,
-        switch_eps=sec.switch_eps if trajectory else None, switch_pad=sec.switch_pad if trajectory else "label",
-        switch_joints=sec.switch_joints if trajectory else "all",
+        **(sub_stage_fields(sec) if trajectory else {}),
     )
     threads = set_threads(train.threads)
     if train.accelerator == "cpu" or (train.accelerator == "auto" and not torch.cuda.is_available()):
