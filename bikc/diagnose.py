@@ -224,6 +224,60 @@ def _median(values: Sequence[float]) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
+def _holds(state: np.ndarray, fingers: np.ndarray, objects: Sequence[str], lift_m: float, window: int) -> dict[str, Any]:
+    """For each object lifted ``lift_m`` above where it began: the gripper that lifted it (the nearer one
+    over the first ``window`` steps of the lift), the step the lift began and how far the object's centre
+    hung below that gripper's finger links then (mm, median over those steps)."""
+    holds = {}
+    for k, name in enumerate(objects):
+        z = state[:, 7 * k + 2]
+        up = np.flatnonzero(z > z[0] + lift_m)
+        if not up.size:
+            continue
+        lo, hi = int(up[0]), min(len(z), int(up[0]) + window)
+        pos = state[lo:hi, 7 * k : 7 * k + 3]
+        dist = np.linalg.norm(fingers[lo:hi].astype(np.float64) - pos[:, None, :], axis=2)  # (steps, 2 grippers)
+        g = int(np.argmin(dist.mean(axis=0)))
+        holds[name] = {"gripper": ("left", "right")[g], "lifted_at": lo,
+                       "below_fingers_mm": float(1000 * np.median(fingers[lo:hi, g, 2] - pos[:, 2]))}
+    return holds
+
+
+def demonstration_holds(episodes: Sequence[Episode], env: Any, objects: Sequence[str], lift_m: float = 0.03,
+                        window: int = 25) -> list[dict[str, float]]:
+    """How far below the fingers each lifted object hung in the demonstrations themselves (mm, per episode;
+    the traced rollouts' measure, the fingers placed by forward kinematics of the recorded joint states
+    with ``env.fingers_for``)."""
+    out = []
+    for ep in episodes:
+        fingers = env.fingers_for(ep.arrays["qpos"])
+        holds = _holds(ep.arrays["object_state"].astype(np.float64), fingers, objects, lift_m, window)
+        out.append({name: h["below_fingers_mm"] for name, h in holds.items()})
+    return out
+
+
+def holds_against_demonstrations(rows: Sequence[dict[str, Any]], demos: Sequence[dict[str, float]],
+                                 low: float = 10.0, high: float = 90.0) -> dict[str, Any]:
+    """Traced rollouts (``rollout_diagnostics``'s per-rollout rows) sorted by how each object hung below the
+    fingers against the demonstrations' own range (their ``low``-``high`` percentiles): per object, the
+    rollouts held closer to the fingers than that range, within it, and farther, and how many of each
+    succeeded. Failures bunched outside the range say the policy grasps where the expert rarely did;
+    failures inside it say the grasp is not the cause."""
+    out: dict[str, Any] = {}
+    for name in sorted({n for d in demos for n in d}):
+        vals = np.asarray([d[name] for d in demos if name in d])
+        lo, hi = (float(v) for v in np.percentile(vals, [low, high]))
+        bands = {"closer": [], "within": [], "farther": []}
+        for r in rows:
+            mm = r["holds"].get(name, {}).get("below_fingers_mm")
+            if mm is not None:
+                bands["closer" if mm < lo else "farther" if mm > hi else "within"].append(bool(r["success"]))
+        out[name] = {"demonstrations": int(vals.size), "percentiles": [low, high], "range_mm": [lo, hi],
+                     "median_mm": float(np.median(vals)),
+                     **{b: {"rollouts": len(v), "successes": int(sum(v))} for b, v in bands.items()}}
+    return out
+
+
 def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -> dict[str, Any]:
     tr = e["trace"]
     a = tr["action"].astype(np.float64)
@@ -238,18 +292,7 @@ def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -
     objects = list(e.get("trace_objects", ()))
     state = tr["object_state"].astype(np.float64)
     fingers = tr.get("fingers")
-    holds = {}
-    for k, name in enumerate(objects):  # the gripper that lifted it, and where the object hung below its fingers
-        z = state[:, 7 * k + 2]
-        up = np.flatnonzero(z > z[0] + lift_m)
-        if not up.size or fingers is None:
-            continue
-        lo, hi = int(up[0]), min(len(z), int(up[0]) + window)
-        pos = state[lo:hi, 7 * k : 7 * k + 3]
-        dist = np.linalg.norm(fingers[lo:hi].astype(np.float64) - pos[:, None, :], axis=2)  # (steps, 2 grippers)
-        g = int(np.argmin(dist.mean(axis=0)))
-        holds[name] = {"gripper": ("left", "right")[g], "lifted_at": lo,
-                       "below_fingers_mm": float(1000 * np.median(fingers[lo:hi, g, 2] - pos[:, 2]))}
+    holds = _holds(state, fingers, objects, lift_m, window) if fingers is not None else {}
     row["holds"] = holds
     falls = []
     for d in e.get("drops", []):
@@ -268,7 +311,8 @@ def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -
 
 
 def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str], lift_m: float = 0.03,
-                        fall_m: float = 0.02, window: int = 25) -> dict[str, Any]:
+                        fall_m: float = 0.02, window: int = 25,
+                        demonstrations: Sequence[dict[str, float]] | None = None) -> dict[str, Any]:
     """What traced closed-loop rollouts (``RolloutSpec(trace=True)``) say about their failures.
 
     Per rollout: the executed arm actions' change per step (rad, mean over the 12 arm joints), split into
@@ -277,6 +321,8 @@ def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str
     first ``window`` steps of the lift; for each drop, the step the fall began (``fall_m`` below the object's
     highest point) and the action change over the ``window`` steps before it. Summaries compare successes
     with failures: a rougher stretch before the falls, or objects held lower in failures, point at the cause.
+    With ``demonstrations`` (``demonstration_holds``), the holds are also set against the demonstrations' own
+    (``holds_against_demonstrations``).
     """
     rows = [_rollout_row(e, lift_m, fall_m, window) for e in episodes]
     ok, bad = [r for r in rows if r["success"]], [r for r in rows if not r["success"]]
@@ -299,4 +345,5 @@ def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str
             "failures_by_stages_reached": {("none" if j == 0 else stages[j - 1]): c for j, c in enumerate(last_stage) if c},
             "fall_onset_median": _median([f["fall_onset"] for f in falls]),
             "action_step_before_falls": _median([f["action_step_before"] for f in falls]),
-            "window": window, "per_rollout": rows}
+            "window": window, "per_rollout": rows,
+            **({"holds_against_demonstrations": holds_against_demonstrations(rows, demonstrations)} if demonstrations else {})}

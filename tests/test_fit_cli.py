@@ -228,6 +228,10 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert traces["seeds"].tolist() == [900_000_000, 900_000_001] and traces["seed900000000_new_chunk"][0]  # a chunk at t = 0
     assert traces["seed900000001_action"].shape[1] == 14 and not list(run.glob("*.tmp.npz"))
     assert diag["rollouts"]["per_rollout"][0]["step_at_new_chunk"] is not None
+    # the rollouts' grasps against the 3 demonstrations' own: how far below the fingers the box hung in each
+    held = diag["rollouts"]["holds_against_demonstrations"]["box"]
+    assert held["demonstrations"] == 3 and 40 < held["median_mm"] < 90 and "box: the demonstrations hold it" in out.stdout
+    assert sum(held[b]["rollouts"] for b in ("closer", "within", "farther")) <= 2
     bad = fit("--run", str(run), "--rollouts", "-1", tool="diagnose.py")
     assert bad.returncode == 2 and "--rollouts must be >= 0" in bad.stderr and "Traceback" not in bad.stderr
     assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2

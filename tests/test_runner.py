@@ -177,6 +177,46 @@ def test_traced_rollouts_record_each_step_and_say_where_objects_hang_and_fall():
     assert rd["failures_by_stages_reached"] == {"lift": 1}  # grasped and lifted, never transferred
 
 
+def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_banded_against_them():
+    from bikc.data.record import record_episode
+    from bikc.diagnose import demonstration_holds, holds_against_demonstrations
+    from bikc.registry import TASKS
+
+    task = {"name": "transfer_cube", "cameras": []}
+    e = evaluate(ExpertPolicy(task), RolloutSpec(task=task, seeds=[900_000_000], trace=True))["episodes"][0]
+    env = TASKS.build(task, where="task")
+    try:
+        tr = e["trace"]
+        # forward kinematics of the recorded joint states puts the fingers where the simulation had them (a
+        # recorded state keeps one finger of each gripper, the other mirrored: off by a few mm while one grasps)
+        off = np.abs(env.fingers_for(tr["qpos"]) - tr["fingers"])
+        assert np.median(off) < 1e-4 and off.max() < 5e-3
+        before = env.physics.data.qpos.copy()
+        with pytest.raises(ValueError, match=r"\(T, 14\)"):
+            env.fingers_for(tr["qpos"][:, :13])
+        env.fingers_for(tr["qpos"][:5])
+        assert np.array_equal(env.physics.data.qpos, before)  # the env's own state is put back
+        ep, ok = record_episode(env, 900_000_000)  # the expert's own demonstration of the same seed
+        demo = demonstration_holds([ep], env, ["box"])
+    finally:
+        env.close()
+    assert ok and set(demo[0]) == {"box"}
+    from bikc.diagnose import rollout_diagnostics
+
+    rolled = rollout_diagnostics([e], ["grasp", "lift", "transfer"], demonstrations=demo)
+    assert demo[0]["box"] == pytest.approx(rolled["per_rollout"][0]["holds"]["box"]["below_fingers_mm"], abs=1.0)
+    banded = rolled["holds_against_demonstrations"]["box"]
+    assert banded["demonstrations"] == 1 and sum(banded[b]["successes"] for b in ("closer", "within", "farther")) == 1
+    # banding: the demonstrations' 10-90% range, rollouts closer, within, farther (one without a lift is left out)
+    demos = [{"box": float(v)} for v in range(50, 60)]
+    rows = [{"holds": {"box": {"below_fingers_mm": mm}}, "success": ok_} for mm, ok_ in ((45.0, True), (55.0, False), (55.5, True), (70.0, False))]
+    rows.append({"holds": {}, "success": False})
+    h = holds_against_demonstrations(rows, demos)["box"]
+    assert h["range_mm"] == pytest.approx([50.9, 58.1]) and h["demonstrations"] == 10 and h["median_mm"] == 54.5
+    assert h["closer"] == {"rollouts": 1, "successes": 1} and h["within"] == {"rollouts": 2, "successes": 1}
+    assert h["farther"] == {"rollouts": 1, "successes": 0}
+
+
 def test_traced_rollouts_mark_new_chunks_and_split_the_action_change_there():
     from bikc.diagnose import rollout_diagnostics
 

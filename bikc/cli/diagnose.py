@@ -13,7 +13,8 @@ deterministic chunks and the spread of random chunks. For the labels: replaying 
 own joint states, how often the reach rule fires within a few steps of a sub-stage's start, or never.
 With --rollouts N, closed-loop rollouts on tuning seeds with every step recorded: how rough the executed
 actions are at new chunks and within them, how low lifted objects hang below the fingers, when drops begin,
-in successes against failures (traces in <run>/rollouts_trace.npz).
+in successes against failures, and how the rollouts' grasps succeed inside and outside the range the
+demonstrations held each object in (traces in <run>/rollouts_trace.npz).
 Held-out episodes are the run's validation episodes (train.val_episodes, the last ones of the dataset).
 """
 
@@ -160,9 +161,10 @@ def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
 
     from bikc.config import section
     from bikc.data.record import eval_seeds
-    from bikc.diagnose import rollout_diagnostics
+    from bikc.data.shards import read_episodes
+    from bikc.diagnose import demonstration_holds, rollout_diagnostics
     from bikc.envs.runner import RolloutSpec, evaluate
-    from bikc.pipeline import policy_plugin_set, run_checkpoints
+    from bikc.pipeline import dataset_dir, policy_plugin_set, run_checkpoints
     from bikc.policy.load import build_policy
     from bikc.progress import progress_bar
     from bikc.registry import TASKS, to_container
@@ -183,7 +185,15 @@ def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
     np.savez_compressed(tmp, seeds=np.asarray(seeds), success=np.asarray([e["success"] for e in episodes]),
                         **{f"seed{e['seed']}_{k}": v for e in episodes for k, v in e["trace"].items()})
     tmp.replace(out)
-    rd = rollout_diagnostics(episodes, stages)
+    demos = None
+    objects = episodes[0].get("trace_objects") if episodes else None
+    if objects:  # the demonstrations' own holds, the same measure: where the rollouts' grasps stand among them
+        env = TASKS.build(task, where="task")
+        try:
+            demos = demonstration_holds(list(read_episodes(dataset_dir(cfg))), env, objects)
+        finally:
+            env.close()
+    rd = rollout_diagnostics(episodes, stages, demonstrations=demos)
     ok, bad = rd["successes_summary"], rd["failures_summary"]
 
     def mm(d: dict) -> str:
@@ -198,6 +208,13 @@ def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
         print(f"  {name} ({g['rollouts']}, {g['with_a_drop']} with a drop): executed |a_t - a_(t-1)| {r4(g['action_step'])} rad, "
               f"at a new chunk {r4(g['step_at_new_chunk'])}, within a chunk {r4(g['step_within_chunk'])}; "
               f"lifted objects hang below the fingers by {mm(g['below_fingers_mm'])} (medians)")
+    for name, h in rd.get("holds_against_demonstrations", {}).items():
+        lo, hi = h["range_mm"]
+        bands = "; ".join(f"{label} {h[b]['successes']} of {h[b]['rollouts']} succeed"
+                          for b, label in (("closer", f"closer than {lo:.0f} mm"), ("within", "within"),
+                                           ("farther", f"farther than {hi:.0f} mm")))
+        print(f"  {name}: the demonstrations hold it {lo:.0f}-{hi:.0f} mm below the fingers ({h['percentiles'][0]:.0f}-"
+              f"{h['percentiles'][1]:.0f}% of {h['demonstrations']}, median {h['median_mm']:.0f}); rollouts {bands}")
     if rd["fall_onset_median"] is not None:
         print(f"  falls begin at step {rd['fall_onset_median']:.0f} (median); executed |a_t - a_(t-1)| over the "
               f"{rd['window']} steps before them {r4(rd['action_step_before_falls'])} rad")

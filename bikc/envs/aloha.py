@@ -325,6 +325,30 @@ class AlohaTask:
         return np.stack([(xpos[f"vx300s_{side}/left_finger_link"] + xpos[f"vx300s_{side}/right_finger_link"]) / 2
                          for side in ("left", "right")]).astype(np.float32)
 
+    def fingers_for(self, qpos: np.ndarray) -> np.ndarray:
+        """Finger positions (T, 2, 3), as :meth:`finger_positions` gives them, of recorded joint states
+        (T, 14): each state posed by forward kinematics, nothing simulated; the env's own state is put back. A
+        recorded state keeps one finger slide of each gripper (normalized); the other is mirrored, so while a
+        gripper closes on an object that pushes its fingers apart unevenly the midpoint can be off by a few mm."""
+        qpos = np.asarray(qpos, dtype=np.float64)
+        if qpos.ndim != 2 or qpos.shape[1] != JOINTS:
+            raise ValueError(f"{self.name}: joint states must have shape (T, {JOINTS}), got {qpos.shape}")
+        data = self.physics.data
+        saved = data.qpos.copy()
+        out = np.zeros((len(qpos), 2, 3), dtype=np.float32)
+        try:
+            for t, q in enumerate(qpos):
+                for arm, base in ((0, 0), (1, 8)):  # physics: 6 arm joints, then the two finger slides, per arm
+                    data.qpos[base : base + 6] = q[7 * arm : 7 * arm + 6]
+                    finger = GRIPPER_POS_CLOSE + q[7 * arm + 6] * (GRIPPER_POS_OPEN - GRIPPER_POS_CLOSE)
+                    data.qpos[base + 6 : base + 8] = (finger, -finger)
+                self.physics.forward()
+                out[t] = self.finger_positions()
+        finally:
+            data.qpos[:] = saved
+            self.physics.forward()
+        return out
+
     def render(self, camera: str) -> np.ndarray:
         h, w = self.cfg.resolution
         return self.physics.render(height=h, width=w, camera_id=camera)
