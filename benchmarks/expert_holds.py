@@ -60,7 +60,12 @@ def main() -> int:
     start = time.time()
     try:
         objects = object_names(env, {"object_state": env.object_state()})
-        demos = demonstration_holds(list(read_episodes(args.dataset)), env, objects)
+        try:
+            demos = demonstration_holds(list(read_episodes(args.dataset)), env, objects)
+        except BikcError as e:
+            raise SystemExit(f"{args.dataset}: {e}") from None
+        if not any(demos):
+            raise SystemExit(f"{args.dataset}: no demonstration lifts an object, so there is no hold to compare with")
         rows = []
         with progress_bar(total=args.attempts, desc="expert attempts", unit="attempt") as bar:
             for seed in range(SEED_BASE, SEED_BASE + args.attempts):

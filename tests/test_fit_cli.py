@@ -231,7 +231,8 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     # the rollouts' grasps against the 3 demonstrations' own: how far below the fingers the box hung in each
     held = diag["rollouts"]["holds_against_demonstrations"]["box"]
     assert held["demonstrations"] == 3 and 40 < held["median_mm"] < 90 and "box: the demonstrations hold it" in out.stdout
-    assert sum(held[b]["rollouts"] for b in ("closer", "within", "farther")) <= 2
+    lifted = sum("box" in r["holds"] for r in diag["rollouts"]["per_rollout"])
+    assert sum(held[b]["rollouts"] for b in ("closer", "within", "farther")) == lifted  # every rollout that lifted it
     bad = fit("--run", str(run), "--rollouts", "-1", tool="diagnose.py")
     assert bad.returncode == 2 and "--rollouts must be >= 0" in bad.stderr and "Traceback" not in bad.stderr
     assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2

@@ -191,11 +191,12 @@ def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_
         # recorded state keeps one finger of each gripper, the other mirrored: off by a few mm while one grasps)
         off = np.abs(env.fingers_for(tr["qpos"]) - tr["fingers"])
         assert np.median(off) < 1e-4 and off.max() < 5e-3
-        before = env.physics.data.qpos.copy()
+        before, fingers = env.physics.data.qpos.copy(), env.finger_positions()
         with pytest.raises(ValueError, match=r"\(T, 14\)"):
             env.fingers_for(tr["qpos"][:, :13])
-        env.fingers_for(tr["qpos"][:5])
-        assert np.array_equal(env.physics.data.qpos, before)  # the env's own state is put back
+        env.fingers_for(tr["qpos"][100:105])
+        # the env's own state is put back, its body poses with it
+        assert np.array_equal(env.physics.data.qpos, before) and np.array_equal(env.finger_positions(), fingers)
         ep, ok = record_episode(env, 900_000_000)  # the expert's own demonstration of the same seed
         demo = demonstration_holds([ep], env, ["box"])
     finally:

@@ -187,10 +187,11 @@ def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
     tmp.replace(out)
     demos = None
     objects = episodes[0].get("trace_objects") if episodes else None
-    if objects:  # the demonstrations' own holds, the same measure: where the rollouts' grasps stand among them
+    if objects and "fingers" in episodes[0]["trace"]:  # the demonstrations' own holds, the same measure
         env = TASKS.build(task, where="task")
         try:
-            demos = demonstration_holds(list(read_episodes(dataset_dir(cfg))), env, objects)
+            if hasattr(env, "fingers_for"):  # a task of a plugin may not place fingers for recorded states
+                demos = demonstration_holds(list(read_episodes(dataset_dir(cfg))), env, objects)
         finally:
             env.close()
     rd = rollout_diagnostics(episodes, stages, demonstrations=demos)
@@ -208,6 +209,8 @@ def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
         print(f"  {name} ({g['rollouts']}, {g['with_a_drop']} with a drop): executed |a_t - a_(t-1)| {r4(g['action_step'])} rad, "
               f"at a new chunk {r4(g['step_at_new_chunk'])}, within a chunk {r4(g['step_within_chunk'])}; "
               f"lifted objects hang below the fingers by {mm(g['below_fingers_mm'])} (medians)")
+    if demos is not None and not any(demos):
+        print("  no demonstration lifts an object: no holds to compare the rollouts' with")
     for name, h in rd.get("holds_against_demonstrations", {}).items():
         lo, hi = h["range_mm"]
         bands = "; ".join(f"{label} {h[b]['successes']} of {h[b]['rollouts']} succeed"

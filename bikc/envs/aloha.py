@@ -333,6 +333,8 @@ class AlohaTask:
         qpos = np.asarray(qpos, dtype=np.float64)
         if qpos.ndim != 2 or qpos.shape[1] != JOINTS:
             raise ValueError(f"{self.name}: joint states must have shape (T, {JOINTS}), got {qpos.shape}")
+        from dm_control.mujoco.wrapper.mjbindings import mjlib
+
         data = self.physics.data
         saved = data.qpos.copy()
         out = np.zeros((len(qpos), 2, 3), dtype=np.float32)
@@ -342,11 +344,11 @@ class AlohaTask:
                     data.qpos[base : base + 6] = q[7 * arm : 7 * arm + 6]
                     finger = GRIPPER_POS_CLOSE + q[7 * arm + 6] * (GRIPPER_POS_OPEN - GRIPPER_POS_CLOSE)
                     data.qpos[base + 6 : base + 8] = (finger, -finger)
-                self.physics.forward()
+                mjlib.mj_kinematics(self.physics.model.ptr, data.ptr)  # body poses only: no contacts, no dynamics
                 out[t] = self.finger_positions()
         finally:
             data.qpos[:] = saved
-            self.physics.forward()
+            mjlib.mj_kinematics(self.physics.model.ptr, data.ptr)  # the body poses of the env's own state again
         return out
 
     def render(self, camera: str) -> np.ndarray:
