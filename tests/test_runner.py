@@ -179,7 +179,7 @@ def test_traced_rollouts_record_each_step_and_say_where_objects_hang_and_fall():
 
 def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_banded_against_them():
     from bikc.data.record import record_episode
-    from bikc.diagnose import demonstration_holds, holds_against_demonstrations
+    from bikc.diagnose import demonstration_holds, holds_against_demonstrations, rollout_diagnostics
     from bikc.registry import TASKS
 
     task = {"name": "transfer_cube", "cameras": []}
@@ -202,8 +202,6 @@ def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_
     finally:
         env.close()
     assert ok and set(demo[0]) == {"box"}
-    from bikc.diagnose import rollout_diagnostics
-
     rolled = rollout_diagnostics([e], ["grasp", "lift", "transfer"], demonstrations=demo)
     assert demo[0]["box"] == pytest.approx(rolled["per_rollout"][0]["holds"]["box"]["below_fingers_mm"], abs=1.0)
     banded = rolled["holds_against_demonstrations"]["box"]

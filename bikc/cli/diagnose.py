@@ -88,10 +88,12 @@ def main() -> int:
     folder = dataset_dir(cfg)
     train_keys, val_keys = split_keys(episode_keys(folder), cfg.train.val_episodes)
     chosen = val_keys if args.split == "val" else train_keys[: len(val_keys)]
-    held_out = [ep for ep in read_episodes(folder) if ep.key in set(chosen)]
     sidecar = labels_name(cfg)
     # the dataset's labels may be another config's since (a shared folder): refused as training refuses them
     labels = check_labels_current(cfg, folder)["episodes"] if sidecar else None
+    # every demonstration, read once, where the label replay or the rollouts' holds need them all
+    demonstrations = list(read_episodes(folder)) if labels is not None or args.rollouts else None
+    held_out = [ep for ep in (demonstrations if demonstrations is not None else read_episodes(folder)) if ep.key in set(chosen)]
     eps = ev.eps
     report: dict = {"run": str(args.run), "member": args.member, "split": args.split, "episodes": chosen, "eps": eps}
     what = "held-out" if args.split == "val" else "training"
@@ -138,8 +140,7 @@ def main() -> int:
         print(f"the demonstrations' executed arm actions change by {demo_step:.4f} rad a step (compare action_step_rad "
               "in an evaluation's results.json)")
     if labels is not None:
-        eps_all = read_episodes(folder)
-        lr = label_replay(list(eps_all), labels, eps, early=args.early)
+        lr = label_replay(demonstrations, labels, eps, early=args.early)
         report["labels"] = lr
         print(f"labels replayed on the demonstrations' own joint states ({lr['episodes']} episodes, {lr['substages']} sub-stages):")
         print(f"  the reach rule fires within {lr['early_steps']} steps of a sub-stage's start in {lr['fires_early']}, "
@@ -147,24 +148,23 @@ def main() -> int:
         print(f"  median (fire step - keypose step) per keypose: {lr['fire_minus_keypose_step_by_keypose']}")
         print(f"  keyposes per episode: {lr['keyposes_per_episode']}")
     if args.rollouts:
-        report["rollouts"] = _trace_rollouts(args.run, cfg, args.overrides, args.rollouts)
+        report["rollouts"] = _trace_rollouts(args.run, cfg, args.rollouts, demonstrations)
     stem = "diagnose" + ("" if args.split == "val" else "_train") + (f"_member-{args.member}" if args.member else "")
     out = args.json or args.run / f"{stem}.json"
     out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"figures: {out}")
     return 0
 
-def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
+def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list) -> dict:
     """Closed-loop rollouts of the run's deployed policy on tuning seeds with every step recorded: prints what
     they say about the failures, writes the traces to <run>/rollouts_trace.npz, returns the figures."""
     import numpy as np
 
     from bikc.config import section
     from bikc.data.record import eval_seeds
-    from bikc.data.shards import read_episodes
     from bikc.diagnose import demonstration_holds, rollout_diagnostics
     from bikc.envs.runner import RolloutSpec, evaluate
-    from bikc.pipeline import dataset_dir, policy_plugin_set, run_checkpoints
+    from bikc.pipeline import policy_plugin_set, run_checkpoints
     from bikc.policy.load import build_policy
     from bikc.progress import progress_bar
     from bikc.registry import TASKS, to_container
@@ -191,7 +191,7 @@ def _trace_rollouts(run: Path, cfg, overrides: list[str], n: int) -> dict:
         env = TASKS.build(task, where="task")
         try:
             if hasattr(env, "fingers_for"):  # a task of a plugin may not place fingers for recorded states
-                demos = demonstration_holds(list(read_episodes(dataset_dir(cfg))), env, objects)
+                demos = demonstration_holds(demonstrations, env, objects)
         finally:
             env.close()
     rd = rollout_diagnostics(episodes, stages, demonstrations=demos)

@@ -52,10 +52,10 @@ class DataSpec:
     switch_joints: Literal["all", "arm"] = "all"  # the reach test's joints (with or without the grippers)
 
 
-
 def sub_stage_fields(section: Any) -> dict[str, Any]:
     """DataSpec's sub-stage fields as a trajectory section sets them (trajectory.switch_eps, switch_pad, switch_joints)."""
     return {"switch_eps": section.switch_eps, "switch_pad": section.switch_pad, "switch_joints": section.switch_joints}
+
 
 def episode_keys(folder: str | Path) -> list[str]:
     return [k for row in read_manifest(folder)["shards"] for k in row["keys"]]
