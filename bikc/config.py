@@ -257,6 +257,11 @@ class EvaluateSection:
     repredict: Literal["never", "chunk"] = "never"
     execution: Literal["chunk", "temporal_ensemble"] = "chunk"  # chunks of n_action_steps, or ACT's ensemble (a chunk every step; BiKC+: since the last switch)
     ensemble_m: float = 0.01  # temporal ensembling weight exp(-m i) (ACT)
+    # Beyond the paper: each generated chunk's arm joints (not the grippers) smoothed along time by a local
+    # linear fit over this many steps (odd; interior steps: a centred moving average, no lag), before its
+    # n_action_steps are executed. One-step samples jitter from step to step where the demonstrations do
+    # not; 1 = none (the paper).
+    chunk_smoothing: int = 1
     videos: int = 2  # MP4s (and TensorBoard GIFs) of the first rollouts
     video_resolution: list[int] = field(default_factory=lambda: [240, 320])
 
@@ -273,6 +278,8 @@ class EvaluateSection:
             raise ValueError(f"evaluate.eps must be > 0, got {self.eps}")
         if not 0.0 < self.mode_threshold < 1.0:
             raise ValueError(f"evaluate.mode_threshold must lie in (0, 1), got {self.mode_threshold}")
+        if self.chunk_smoothing < 1 or self.chunk_smoothing % 2 == 0:
+            raise ValueError(f"evaluate.chunk_smoothing must be an odd number of steps >= 1 (1: none), got {self.chunk_smoothing}")
 
 
 @dataclass

@@ -119,6 +119,9 @@ def test_cross_field_checks():
         load_config(MAIN, ["trajectory.keypose=none"])
     with pytest.raises(ConfigError, match=r"trajectory.members must be >= 1 \(1: one generator"):
         load_config(MAIN, ["trajectory.members=0"])
+    with pytest.raises(ConfigError, match=r"evaluate.chunk_smoothing must be an odd number of steps >= 1 \(1: none\), got 4"):
+        load_config(MAIN, ["evaluate.chunk_smoothing=4"])
+    assert load_config(MAIN, ["evaluate.chunk_smoothing=5"]).evaluate.chunk_smoothing == 5
 
 
 def test_task_expert_revision_resolves_to_the_latest_and_names_the_dataset_folder(tmp_path):

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from bikc.policy import ChunkPolicy, HierarchicalPolicy, TemporalEnsemblePolicy, keypose_reached
+from bikc.policy.base import smoothing_matrix
 from bikc.policy.ensemble import GeneratorEnsemble
 
 HP = {"model": {"obs_horizon": 2, "use_object_state": False}, "obs_spec": {"cameras": []}}
@@ -337,6 +338,31 @@ def test_a_rollouts_noise_depends_on_its_seed_not_on_which_episodes_ran_before()
     # without episode seeds (a robot, the server: seed -1) the batches draw seed, seed + 1, ...
     c = ChunkPolicy(NoiseGenerator(use_keypose=False), seed=3)
     assert not np.allclose(_first_chunks(c, [-1]), _first_chunks(c, [-1]))
+
+
+def test_chunk_smoothing_fits_lines_over_the_arm_joints_and_leaves_the_grippers():
+    s = smoothing_matrix(16, 5)
+    assert np.allclose(s.sum(axis=1), 1.0) and np.allclose(s[8, 6:11], 0.2) and np.allclose(np.delete(s[8], range(6, 11)), 0)
+    ramp = 0.3 * np.arange(16) - 1.0
+    assert np.allclose(s @ ramp, ramp)  # a line stays the line, ends included
+    assert np.array_equal(smoothing_matrix(16, 1), np.eye(16))
+    for bad in (0, 4, -3, 2.5):
+        with pytest.raises(ValueError, match="odd number of steps"):
+            smoothing_matrix(16, bad)
+    for make in (lambda w, n: ChunkPolicy(NoiseGenerator(use_keypose=False), n_action_steps=n, seed=3, chunk_smoothing=w),
+                 lambda w, n: HierarchicalPolicy(ScriptedPredictor(_targets(), [0] * 4), NoiseGenerator(), n_action_steps=n,
+                                                 eps=0.06, seed=3, chunk_smoothing=w)):
+        plain, smooth = make(1, 16), make(5, 8)  # the same first draw; all 16 steps of it, and 8 smoothed ones
+        for pol in (plain, smooth):
+            pol.reset(1)
+        raw = np.stack([plain.act(obs(np.zeros((1, 14)), t))[0] for t in range(16)])
+        out = np.stack([smooth.act(obs(np.zeros((1, 14)), t))[0] for t in range(8)])
+        grip, arm = [6, 13], [i for i in range(14) if i not in (6, 13)]
+        assert np.array_equal(out[:, grip], raw[:8, grip])  # the grippers as generated
+        assert np.allclose(out[:, arm], (s @ raw[:, arm])[:8], atol=1e-6)  # smoothed over the whole chunk, then executed
+        assert np.abs(np.diff(out[:, arm], axis=0)).mean() < 0.7 * np.abs(np.diff(raw[:8, arm], axis=0)).mean()
+    with pytest.raises(ValueError, match="odd number of steps"):
+        ChunkPolicy(ScriptedGenerator(use_keypose=False), chunk_smoothing=4)
 
 
 class ShiftedGenerator(ScriptedGenerator):

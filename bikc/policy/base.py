@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bikc.robot import JOINTS
+from bikc.robot import ARM_JOINT_IDX, JOINTS
 
 
 @dataclass(frozen=True)
@@ -113,6 +113,32 @@ class PolicyBase:
 
     def inference_log(self) -> tuple[list[float], np.ndarray]:
         return list(self._calls_ms), self._env_s.copy()
+
+
+def smoothing_matrix(horizon: int, window: int) -> np.ndarray:
+    """(H, H) S with ``S @ chunk`` the chunk smoothed along time by a local linear fit: each step is the
+    least-squares line through the steps within ``window // 2`` of it (the chunk's own, truncated at its
+    ends), evaluated there. Inside the chunk this is the centred moving average; at the ends the line keeps
+    a ramp a ramp (a truncated mean would lead or lag it). ``window`` 1 gives the identity."""
+    if int(window) != window or window < 1 or window % 2 == 0:
+        raise ValueError(f"chunk smoothing needs an odd number of steps >= 1 (1: none), got {window}")
+    h = int(window) // 2
+    out = np.zeros((horizon, horizon))
+    for t in range(horizon):
+        idx = np.arange(max(0, t - h), min(horizon, t + h + 1))
+        x = np.stack([np.ones(len(idx)), idx - t], axis=1)  # intercept at t, slope
+        out[t, idx] = np.linalg.pinv(x)[0]  # the fitted line's value at t, as weights on the window's steps
+    return out
+
+
+def smooth_chunks(chunks: np.ndarray, matrix: np.ndarray | None) -> np.ndarray:
+    """(b, H, 14) chunks with their arm joints smoothed along time by ``matrix`` (:func:`smoothing_matrix`);
+    the grippers are left as generated (a grasp is a step, not noise). None: unchanged."""
+    if matrix is None:
+        return chunks
+    out = chunks.copy()
+    out[:, :, ARM_JOINT_IDX] = np.einsum("st,btj->bsj", matrix, chunks[:, :, ARM_JOINT_IDX]).astype(chunks.dtype)
+    return out
 
 
 def ensemble_action(past, t: int, m: float) -> np.ndarray:

@@ -8,14 +8,23 @@ from typing import Any
 import numpy as np
 import torch
 
-from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, ensemble_action, history_for
+from bikc.policy.base import (
+    ModelInputs,
+    PolicyBase,
+    check_state_layout,
+    ensemble_action,
+    history_for,
+    smooth_chunks,
+    smoothing_matrix,
+)
 from bikc.robot import JOINTS
 
 
 class ChunkPolicy(PolicyBase):
     """Generate a chunk of H_a actions, execute the first ``n_action_steps``, generate again."""
 
-    def __init__(self, generator: torch.nn.Module, n_action_steps: int = 8, seed: int = 0, device: str | torch.device = "cpu") -> None:
+    def __init__(self, generator: torch.nn.Module, n_action_steps: int = 8, seed: int = 0, device: str | torch.device = "cpu",
+                 chunk_smoothing: int = 1) -> None:
         self.device = torch.device(device)
         self.generator = generator.to(self.device).eval()
         self.inputs = ModelInputs.of(generator)
@@ -24,6 +33,7 @@ class ChunkPolicy(PolicyBase):
         if not 1 <= self.n_action_steps <= generator.horizon:
             raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
         self.history = history_for(generator)
+        self.smoothing = None if chunk_smoothing == 1 else smoothing_matrix(generator.horizon, chunk_smoothing)  # evaluate.chunk_smoothing
         self.reset(0)
 
     def reset(self, n: int) -> None:
@@ -36,7 +46,8 @@ class ChunkPolicy(PolicyBase):
     def _chunks(self, rows: np.ndarray, t: np.ndarray) -> np.ndarray:
         batch = self.history.batch(rows, self.inputs, self.device)
         batch["stage_time"] = torch.as_tensor(np.asarray(t)[rows], device=self.device)  # one sub-stage: the episode
-        return self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()  # (b, H_a, 14)
+        chunks = self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()  # (b, H_a, 14)
+        return smooth_chunks(chunks, self.smoothing)
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         self._seed_from_episodes(obs)
@@ -54,9 +65,10 @@ class TemporalEnsemblePolicy(ChunkPolicy):
     the weighted mean of every chunk's prediction for the current step, with weights exp(-m * i) where
     i = 0 is the oldest prediction (m = 0.01 in ACT)."""
 
-    def __init__(self, generator: torch.nn.Module, m: float = 0.01, seed: int = 0, device: str | torch.device = "cpu") -> None:
+    def __init__(self, generator: torch.nn.Module, m: float = 0.01, seed: int = 0, device: str | torch.device = "cpu",
+                 chunk_smoothing: int = 1) -> None:
         self.m = float(m)
-        super().__init__(generator, n_action_steps=1, seed=seed, device=device)
+        super().__init__(generator, n_action_steps=1, seed=seed, device=device, chunk_smoothing=chunk_smoothing)
 
     def reset(self, n: int) -> None:
         super().reset(n)

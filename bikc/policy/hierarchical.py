@@ -39,7 +39,15 @@ import numpy as np
 import torch
 
 from bikc.config import EvaluateSection, TrajectorySection
-from bikc.policy.base import ModelInputs, PolicyBase, check_state_layout, ensemble_action, history_for
+from bikc.policy.base import (
+    ModelInputs,
+    PolicyBase,
+    check_state_layout,
+    ensemble_action,
+    history_for,
+    smooth_chunks,
+    smoothing_matrix,
+)
 from bikc.reach import arm_distances, keypose_reached, reached_from_distances  # noqa: F401  - keypose_reached re-exported
 from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
@@ -65,6 +73,7 @@ class HierarchicalPolicy(PolicyBase):
         reach_joints: str = _EV.reach_joints,  # "all": 7 values per arm; "arm": without the gripper
         execution: str = _EV.execution,  # "chunk" (the paper) or "temporal_ensemble" (a chunk every step, averaged)
         ensemble_m: float = _EV.ensemble_m,  # temporal ensembling weight exp(-m i) (ACT: 0.01)
+        chunk_smoothing: int = _EV.chunk_smoothing,  # 1 (the paper): chunks as generated; odd W > 1: arm joints smoothed over W steps
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
@@ -83,6 +92,7 @@ class HierarchicalPolicy(PolicyBase):
                 raise ValueError(f"{name} must be one of {list(allowed)}, got '{value}'")
         self.reach_on, self.coordination_norm, self.repredict, self.reach_joints = reach_on, coordination_norm, repredict, reach_joints
         self.execution, self.ensemble_m = execution, float(ensemble_m)
+        self.smoothing = None if chunk_smoothing == 1 else smoothing_matrix(generator.horizon, chunk_smoothing)
         if not 1 <= self.n_action_steps <= generator.horizon:
             raise ValueError(f"n_action_steps must lie in [1, {generator.horizon}], got {n_action_steps}")
         self.history = history_for(predictor, generator)
@@ -123,7 +133,7 @@ class HierarchicalPolicy(PolicyBase):
         batch = self.history.batch(rows, self.in_gen, self.device)
         batch["keypose_next"] = torch.as_tensor(self.k_nxt[rows], device=self.device)
         batch["stage_time"] = torch.as_tensor(np.asarray(t)[rows] - self.t_switch[rows], device=self.device)
-        chunks = self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy()
+        chunks = smooth_chunks(self._timed(rows, self.generator.predict_chunk, batch, generator=self.rng).cpu().numpy(), self.smoothing)
         for i, chunk in zip(rows, chunks, strict=True):
             self.queues[i].clear()
             if self.execution == "temporal_ensemble":  # one action: the mean of every chunk's one for step t

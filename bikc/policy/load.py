@@ -166,7 +166,7 @@ def build_policy(evaluate: EvaluateSection, trajectory_ckpt: str | Path | list[s
         return HierarchicalPolicy(predictor, generator, n_action_steps=n_action_steps, eps=ev.eps, mode_threshold=ev.mode_threshold,
                                   reach_on=ev.reach_on, coordination_norm=ev.coordination_norm, repredict=ev.repredict,
                                   reach_joints=ev.reach_joints, execution=ev.execution, ensemble_m=ev.ensemble_m,
-                                  seed=seed, device=device)
+                                  chunk_smoothing=ev.chunk_smoothing, seed=seed, device=device)
     if ev.execution == "temporal_ensemble":
-        return TemporalEnsemblePolicy(generator, m=ev.ensemble_m, seed=seed, device=device)
-    return ChunkPolicy(generator, n_action_steps=n_action_steps, seed=seed, device=device)
+        return TemporalEnsemblePolicy(generator, m=ev.ensemble_m, seed=seed, device=device, chunk_smoothing=ev.chunk_smoothing)
+    return ChunkPolicy(generator, n_action_steps=n_action_steps, seed=seed, device=device, chunk_smoothing=ev.chunk_smoothing)
