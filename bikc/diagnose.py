@@ -224,10 +224,13 @@ def _median(values: Sequence[float]) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
-def _holds(state: np.ndarray, fingers: np.ndarray, objects: Sequence[str], lift_m: float, window: int) -> dict[str, Any]:
+def _holds(state: np.ndarray, fingers: np.ndarray, objects: Sequence[str], lift_m: float, window: int,
+           later: int = 75) -> dict[str, Any]:
     """For each object lifted ``lift_m`` above where it began: the gripper that lifted it (the nearer one
     over the first ``window`` steps of the lift), the step the lift began and how far the object's centre
-    hung below that gripper's finger links then (mm, median over those steps)."""
+    hung below that gripper's finger links then (mm, median over those steps). Where the trace runs long
+    enough, also how far it slid down in the fingers by ``later`` steps on (``slid_mm``: the median over
+    ``window`` steps from there, less the first; positive: it hangs lower)."""
     holds = {}
     for k, name in enumerate(objects):
         z = state[:, 7 * k + 2]
@@ -238,9 +241,20 @@ def _holds(state: np.ndarray, fingers: np.ndarray, objects: Sequence[str], lift_
         pos = state[lo:hi, 7 * k : 7 * k + 3]
         dist = np.linalg.norm(fingers[lo:hi].astype(np.float64) - pos[:, None, :], axis=2)  # (steps, 2 grippers)
         g = int(np.argmin(dist.mean(axis=0)))
-        holds[name] = {"gripper": ("left", "right")[g], "lifted_at": lo,
-                       "below_fingers_mm": float(1000 * np.median(fingers[lo:hi, g, 2] - pos[:, 2]))}
+        below = 1000 * (fingers[:, g, 2].astype(np.float64) - state[:, 7 * k + 2])
+        holds[name] = {"gripper": ("left", "right")[g], "lifted_at": lo, "below_fingers_mm": float(np.median(below[lo:hi]))}
+        if lo + later + window <= len(z):
+            holds[name]["slid_mm"] = float(np.median(below[lo + later : lo + later + window]) - np.median(below[lo:hi]))
     return holds
+
+
+def demonstration_hold_details(episodes: Sequence[Episode], env: Any, objects: Sequence[str], lift_m: float = 0.03,
+                               window: int = 25) -> list[dict[str, dict[str, Any]]]:
+    """Each demonstration's holds, measured as the traced rollouts' (``_holds``: gripper, lift step, how far
+    below the fingers, how far it slid), the fingers placed by forward kinematics of the recorded joint
+    states with ``env.fingers_for``."""
+    return [_holds(ep.arrays["object_state"].astype(np.float64), env.fingers_for(ep.arrays["qpos"]), objects, lift_m, window)
+            for ep in episodes]
 
 
 def demonstration_holds(episodes: Sequence[Episode], env: Any, objects: Sequence[str], lift_m: float = 0.03,
@@ -248,12 +262,13 @@ def demonstration_holds(episodes: Sequence[Episode], env: Any, objects: Sequence
     """How far below the fingers each lifted object hung in the demonstrations themselves (mm, per episode;
     the traced rollouts' measure, the fingers placed by forward kinematics of the recorded joint states
     with ``env.fingers_for``)."""
-    out = []
-    for ep in episodes:
-        fingers = env.fingers_for(ep.arrays["qpos"])
-        holds = _holds(ep.arrays["object_state"].astype(np.float64), fingers, objects, lift_m, window)
-        out.append({name: h["below_fingers_mm"] for name, h in holds.items()})
-    return out
+    return hold_values(demonstration_hold_details(episodes, env, objects, lift_m, window))
+
+
+def hold_values(details: Sequence[dict[str, dict[str, Any]]], key: str = "below_fingers_mm") -> list[dict[str, float]]:
+    """One figure of each episode's holds (``demonstration_hold_details``), per object: ``below_fingers_mm``
+    or ``slid_mm`` (objects without it left out)."""
+    return [{name: h[key] for name, h in d.items() if key in h} for d in details]
 
 
 def holds_against_demonstrations(rows: Sequence[dict[str, Any]], demos: Sequence[dict[str, float]],
@@ -312,7 +327,8 @@ def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -
 
 def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str], lift_m: float = 0.03,
                         fall_m: float = 0.02, window: int = 25,
-                        demonstrations: Sequence[dict[str, float]] | None = None) -> dict[str, Any]:
+                        demonstrations: Sequence[dict[str, float]] | None = None,
+                        demonstration_slides: Sequence[dict[str, float]] | None = None) -> dict[str, Any]:
     """What traced closed-loop rollouts (``RolloutSpec(trace=True)``) say about their failures.
 
     Per rollout: the executed arm actions' change per step (rad, mean over the 12 arm joints), split into
@@ -322,7 +338,9 @@ def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str
     highest point) and the action change over the ``window`` steps before it. Summaries compare successes
     with failures: a rougher stretch before the falls, or objects held lower in failures, point at the cause.
     With ``demonstrations`` (``demonstration_holds``), the holds are also set against the demonstrations' own
-    (``holds_against_demonstrations``).
+    (``holds_against_demonstrations``); with ``demonstration_slides`` (``hold_values(..., "slid_mm")``), how
+    far the objects slid in the fingers of the demonstrations (median per object): a policy whose objects
+    slide where the demonstrations' do not shakes them loose (its executed actions jitter, say).
     """
     rows = [_rollout_row(e, lift_m, fall_m, window) for e in episodes]
     ok, bad = [r for r in rows if r["success"]], [r for r in rows if not r["success"]]
@@ -335,6 +353,7 @@ def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str
                                "step_within_chunk": _median([r.get("step_within_chunk") for r in group])}
         names = sorted({n for r in group for n in r["holds"]})
         out["below_fingers_mm"] = {n: _median([r["holds"][n]["below_fingers_mm"] for r in group if n in r["holds"]]) for n in names}
+        out["slid_mm"] = {n: _median([r["holds"][n].get("slid_mm") for r in group if n in r["holds"]]) for n in names}
         return out
 
     last_stage = [0] * (len(stages) + 1)
@@ -346,4 +365,7 @@ def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str
             "fall_onset_median": _median([f["fall_onset"] for f in falls]),
             "action_step_before_falls": _median([f["action_step_before"] for f in falls]),
             "window": window, "per_rollout": rows,
-            **({"holds_against_demonstrations": holds_against_demonstrations(rows, demonstrations)} if demonstrations else {})}
+            **({"holds_against_demonstrations": holds_against_demonstrations(rows, demonstrations)} if demonstrations else {}),
+            **({"slid_in_demonstrations_mm": {n: _median([d[n] for d in demonstration_slides if n in d])
+                                              for n in sorted({n for d in demonstration_slides for n in d})}}
+               if demonstration_slides else {})}

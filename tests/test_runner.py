@@ -179,7 +179,14 @@ def test_traced_rollouts_record_each_step_and_say_where_objects_hang_and_fall():
 
 def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_banded_against_them():
     from bikc.data.record import record_episode
-    from bikc.diagnose import demonstration_holds, holds_against_demonstrations, rollout_diagnostics
+    from bikc.diagnose import (
+        _holds,
+        demonstration_hold_details,
+        demonstration_holds,
+        hold_values,
+        holds_against_demonstrations,
+        rollout_diagnostics,
+    )
     from bikc.registry import TASKS
 
     task = {"name": "transfer_cube", "cameras": []}
@@ -199,11 +206,29 @@ def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_
         assert np.array_equal(env.physics.data.qpos, before) and np.array_equal(env.finger_positions(), fingers)
         ep, ok = record_episode(env, 900_000_000)  # the expert's own demonstration of the same seed
         demo = demonstration_holds([ep], env, ["box"])
+        details = demonstration_hold_details([ep], env, ["box"])
     finally:
         env.close()
-    assert ok and set(demo[0]) == {"box"}
-    rolled = rollout_diagnostics([e], ["grasp", "lift", "transfer"], demonstrations=demo)
-    assert demo[0]["box"] == pytest.approx(rolled["per_rollout"][0]["holds"]["box"]["below_fingers_mm"], abs=1.0)
+    assert ok and set(demo[0]) == {"box"} and hold_values(details) == demo
+    slides = hold_values(details, "slid_mm")
+    rolled = rollout_diagnostics([e], ["grasp", "lift", "transfer"], demonstrations=demo, demonstration_slides=slides)
+    held = rolled["per_rollout"][0]["holds"]["box"]
+    assert demo[0]["box"] == pytest.approx(held["below_fingers_mm"], abs=1.0)
+    # the expert's smooth arms do not shake the box down its fingers; the rollout's slide is the recording's
+    assert abs(slides[0]["box"]) < 2.0 and held["slid_mm"] == pytest.approx(slides[0]["box"], abs=1.0)
+    assert rolled["slid_in_demonstrations_mm"] == {"box": slides[0]["box"]}
+    assert rolled["successes_summary"]["slid_mm"] == {"box": held["slid_mm"]}
+    # a slide on a synthetic trace: lifted at step 10, the object 5 mm lower in the fingers from step 60 on
+    z = np.r_[np.zeros(10), np.linspace(0.04, 0.2, 110)]
+    state = np.zeros((120, 7))
+    state[:, 2] = z - np.where(np.arange(120) >= 60, 0.005, 0.0)
+    fingers = np.zeros((120, 2, 3))
+    fingers[:, 1, 2] = z + 0.06
+    fingers[:, 0, 2] = 5.0  # the other gripper far away
+    h = _holds(state, fingers, ["box"], 0.03, 25, later=50)["box"]
+    assert h["gripper"] == "right" and h["lifted_at"] == 10 and h["below_fingers_mm"] == pytest.approx(60.0)
+    assert h["slid_mm"] == pytest.approx(5.0)
+    assert "slid_mm" not in _holds(state[:80], fingers[:80], ["box"], 0.03, 25, later=50)["box"]  # too short to tell
     banded = rolled["holds_against_demonstrations"]["box"]
     assert banded["demonstrations"] == 1 and sum(banded[b]["successes"] for b in ("closer", "within", "farther")) == 1
     # banding: the demonstrations' 10-90% range, rollouts closer, within, farther (one without a lift is left out)

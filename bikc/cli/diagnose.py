@@ -12,9 +12,10 @@ within eps by the reach rule. For the trajectory generator: the action error of 
 deterministic chunks and the spread of random chunks. For the labels: replaying each demonstration's
 own joint states, how often the reach rule fires within a few steps of a sub-stage's start, or never.
 With --rollouts N, closed-loop rollouts on tuning seeds with every step recorded: how rough the executed
-actions are at new chunks and within them, how low lifted objects hang below the fingers, when drops begin,
-in successes against failures, and how the rollouts' grasps succeed inside and outside the range the
-demonstrations held each object in (traces in <run>/rollouts_trace.npz).
+actions are at new chunks and within them, how low lifted objects hang below the fingers, how far they
+slide down the fingers after the lift, when drops begin, in successes against failures, and how the rollouts'
+grasps succeed inside and outside the range the demonstrations held each object in; the demonstrations' own
+slide beside the rollouts' (traces in <run>/rollouts_trace.npz).
 Held-out episodes are the run's validation episodes (train.val_episodes, the last ones of the dataset).
 """
 
@@ -162,7 +163,7 @@ def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list) -> dict:
 
     from bikc.config import section
     from bikc.data.record import eval_seeds
-    from bikc.diagnose import demonstration_holds, rollout_diagnostics
+    from bikc.diagnose import demonstration_hold_details, hold_values, rollout_diagnostics
     from bikc.envs.runner import RolloutSpec, evaluate
     from bikc.pipeline import policy_plugin_set, run_checkpoints
     from bikc.policy.load import build_policy
@@ -185,16 +186,17 @@ def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list) -> dict:
     np.savez_compressed(tmp, seeds=np.asarray(seeds), success=np.asarray([e["success"] for e in episodes]),
                         **{f"seed{e['seed']}_{k}": v for e in episodes for k, v in e["trace"].items()})
     tmp.replace(out)
-    demos = None
+    demos = slides = None
     objects = episodes[0].get("trace_objects") if episodes else None
     if objects and "fingers" in episodes[0]["trace"]:  # the demonstrations' own holds, the same measure
         env = TASKS.build(task, where="task")
         try:
             if hasattr(env, "fingers_for"):  # a task of a plugin may not place fingers for recorded states
-                demos = demonstration_holds(demonstrations, env, objects)
+                details = demonstration_hold_details(demonstrations, env, objects)
+                demos, slides = hold_values(details), hold_values(details, "slid_mm")
         finally:
             env.close()
-    rd = rollout_diagnostics(episodes, stages, demonstrations=demos)
+    rd = rollout_diagnostics(episodes, stages, demonstrations=demos, demonstration_slides=slides)
     ok, bad = rd["successes_summary"], rd["failures_summary"]
 
     def mm(d: dict) -> str:
@@ -218,6 +220,15 @@ def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list) -> dict:
                                            ("farther", f"farther than {hi:.0f} mm")))
         print(f"  {name}: the demonstrations hold it {lo:.0f}-{hi:.0f} mm below the fingers ({h['percentiles'][0]:.0f}-"
               f"{h['percentiles'][1]:.0f}% of {h['demonstrations']}, median {h['median_mm']:.0f}); rollouts {bands}")
+    slid = {n: (ok["slid_mm"].get(n), bad["slid_mm"].get(n)) for n in sorted(set(ok["slid_mm"]) | set(bad["slid_mm"]))}
+    if any(v is not None for pair in slid.values() for v in pair):
+        in_demos = rd.get("slid_in_demonstrations_mm", {})
+
+        def mm1(v) -> str:
+            return "–" if v is None else f"{v:.1f} mm"
+
+        print("  slid down in the fingers between the lift's first 25 steps and 75-100 steps on (medians; successes / "
+              "failures / demonstrations): " + "; ".join(f"{n} {mm1(a)} / {mm1(b)} / {mm1(in_demos.get(n))}" for n, (a, b) in slid.items()))
     if rd["fall_onset_median"] is not None:
         print(f"  falls begin at step {rd['fall_onset_median']:.0f} (median); executed |a_t - a_(t-1)| over the "
               f"{rd['window']} steps before them {r4(rd['action_step_before_falls'])} rad")
