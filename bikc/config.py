@@ -511,7 +511,7 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
             resolved["keyposes"]["rules"] = [without_later_defaults(r) for r in resolved["keyposes"]["rules"]]
         task_node = resolved.get("task") or {}
         task_cls = TASKS.get(task_node["name"], where="task.name").cls if task_node.get("name") else None
-        if "expert_revision" in task_node and hasattr(task_cls, "resolve_expert_revision"):  # null -> the latest, saved resolved
+        if "expert_revision" in task_node and hasattr(task_cls, "resolve_expert_revision"):  # null -> the task's default, saved resolved
             task_node["expert_revision"] = task_cls.resolve_expert_revision(task_node["expert_revision"])
     except BikcError as err:
         raise type(err)(f"{source}: {err}") from None

@@ -180,8 +180,44 @@ def test_transfer_expert_revisions_move_only_the_receivers_handover_and_record_a
         assert next(iter(read_episodes(out))).meta["expert_version"] == version
     with pytest.raises(ConfigError, match=r"task.expert_revision=3: task 'transfer_cube' has scripted expert revision\(s\) \[1, 2\]"):
         make("transfer_cube", cameras=[], expert_revision=3).expert_revision()
-    with pytest.raises(ConfigError, match=r"task 'insertion' has scripted expert revision\(s\) \[1\]"):
-        make("insertion", cameras=[], expert_revision=2).expert_revision()
+    with pytest.raises(ConfigError, match=r"task 'insertion' has scripted expert revision\(s\) \[1, 2\]; give one of them or null \(the default, 1\)"):
+        make("insertion", cameras=[], expert_revision=3).expert_revision()
+
+
+def test_insertion_expert_revision_2_servoes_the_right_arm_onto_the_socket_in_the_replay(tmp_path):
+    """task.expert_revision=2 on Insertion (1 stays the default): the replay's right-arm targets are corrected
+    from step 255 on so that the peg's tip meets the socket's axis, the recorded actions are the corrected
+    targets (identical to revision 1's before the servo starts, the left arm and grippers untouched), and
+    seeds whose revision-1 replay misses the sleeve go in; a recording names the revision."""
+    from bikc.data.record import RecordSpec, read_manifest, record_dataset, record_episode
+    from bikc.data.shards import read_episodes
+    from bikc.envs.experts import EndEffectorSim, InsertionServo
+
+    old, new = make("insertion", cameras=[]), make("insertion", cameras=[], expert_revision=2)
+    assert (old.expert_revision(), new.expert_revision()) == (1, 2)
+    assert old.expert_servo() is None and isinstance(new.expert_servo(), InsertionServo)
+    seeds = range(800_000_004, 800_000_007)  # revision 1's replays of these miss the sleeve (measured: 0 of 3)
+    ok = {}
+    for name, env in (("old", old), ("new", new)):
+        ee = EndEffectorSim(type(env))
+        ok[name] = [record_episode(env, s, dart=0.01, ee=ee) for s in seeds]
+    a_old, a_new = ok["old"][0][0].arrays["action"], ok["new"][0][0].arrays["action"]
+    np.testing.assert_array_equal(a_new[:255], a_old[:255])  # the servo starts at step 255
+    np.testing.assert_array_equal(a_new[:, :7], a_old[:, :7])  # the left arm and its gripper are untouched
+    np.testing.assert_array_equal(a_new[:, 13], a_old[:, 13])  # so is the right gripper
+    assert np.abs(a_new[300:, 7:13] - a_old[300:, 7:13]).max() > 1e-3  # the right arm's targets moved
+    assert sum(g for _, g in ok["new"]) > sum(g for _, g in ok["old"]), ([g for _, g in ok["old"]], [g for _, g in ok["new"]])
+    # the offset across the socket's axis: a peg lying on the axis has none, one 5 mm above it 5 mm up
+    state = np.zeros(14)
+    state[3] = state[10] = 1.0
+    state[0:3], state[7:10] = [0.2, 0.5, 0.15], [0.0, 0.5, 0.15]
+    np.testing.assert_allclose(InsertionServo.tip_offset(state), 0.0, atol=1e-12)
+    state[2] += 0.005
+    np.testing.assert_allclose(InsertionServo.tip_offset(state), [0.0, 0.0, 0.005], atol=1e-12)
+    out = tmp_path / "rev2"
+    record_dataset(RecordSpec(task={"name": "insertion", "cameras": [], "expert_revision": 2}, episodes=1), out)
+    assert read_manifest(out)["spec"]["task"]["expert_revision"] == 2
+    assert next(iter(read_episodes(out))).meta["expert_version"] == "bikc-expert-1-servo2"
 
 
 def test_dart_recording_executes_perturbed_targets_and_records_the_experts():
@@ -288,3 +324,18 @@ def test_mode_summary_and_table():
     assert mode_summary(eps, None) is None
     table = modes_table([{"method": "cp", "results": {"modes": s}}])
     assert "| cp | 50 | 25 | 25 | 50 | 100 |" in table
+
+
+def test_expert_policy_plays_insertion_revision_2_as_the_replay_does():
+    """ExpertPolicy (the expert as a rollout policy) applies revision 2's servo from the observations: its
+    actions are the targets the recorder's replay (no DART) records for the same seed."""
+    from bikc.data.record import record_episode
+    from bikc.envs.runner import ExpertPolicy, RolloutSpec, evaluate
+
+    task = {"name": "insertion", "cameras": [], "expert_revision": 2}
+    seed = 800_000_004
+    recorded = record_episode(make("insertion", cameras=[], expert_revision=2), seed)[0].arrays["action"]
+    out = evaluate(ExpertPolicy(task), RolloutSpec(task=task, seeds=[seed], workers=1, batch_size=1, trace=True))
+    played = out["episodes"][0]["trace"]["action"]
+    assert np.abs(recorded[300:, 7:13] - plan_episode(make("insertion", cameras=[]), seed).actions[300:, 7:13]).max() > 1e-3
+    np.testing.assert_allclose(played, recorded[: len(played)], atol=1e-5)

@@ -46,7 +46,7 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=100, help="seeds 0..N-1 (demo seed range)")
     p.add_argument("--noise", type=float, default=0.0)
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--expert-revision", type=int, default=None, help="the expert's revision (task.expert_revision; default: the latest)")
+    p.add_argument("--expert-revision", type=int, default=None, help="the expert's revision (task.expert_revision; default: the task's default)")
     args = p.parse_args()
     setup_logging()
     import mujoco

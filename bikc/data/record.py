@@ -118,11 +118,11 @@ def dart_offsets(seed: int, length: int, std: float, steps: int) -> np.ndarray:
 
 
 def expert_version(env) -> str:
-    """The scripted expert's version string: a later revision of its handover is named, revision 1 is not."""
+    """The scripted expert's version string: a later revision is named (Transfer's handover, Insertion's servo), revision 1 is not."""
     from bikc.envs.experts import EXPERT_VERSION
 
     revision = env.expert_revision()
-    return EXPERT_VERSION + (f"-handover{revision}" if revision > 1 else "")
+    return EXPERT_VERSION + (f"-{getattr(env, 'expert_revision_name', 'handover')}{revision}" if revision > 1 else "")
 
 
 def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, ee=None, dart: float = 0.0,
@@ -140,7 +140,7 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
     obs = env.reset(seed)
     T = len(plan.actions)
     offsets = dart_offsets(seed, T, dart, dart_steps)
-    executed = plan.actions + offsets
+    targets = np.zeros(plan.actions.shape, dtype=np.float64)  # the expert's own targets (a servo corrects them)
     keys = ("qpos", "qvel", "object_state", "contacts", "stages")
     arrays = {k: [] for k in keys}
     frames: dict[str, list[bytes]] = {c: [] for c in env.cfg.cameras}
@@ -149,9 +149,10 @@ def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, e
             arrays[k].append(obs[k])
         for c in env.cfg.cameras:
             frames[c].append(encode_jpeg(obs["images"][c], jpeg_quality))
-        obs = env.step(executed[t])
+        targets[t] = plan.target(t, env.physics, obs["object_state"])
+        obs = env.step(targets[t] + offsets[t])
     stacked = {k: np.stack(v) for k, v in arrays.items()}
-    stacked["action"] = plan.actions.astype(np.float32)
+    stacked["action"] = targets.astype(np.float32)
     if dart > 0:  # what was added to the executed targets: keyposes are read without it (bikc.keyposes.label)
         stacked["dart_offset"] = offsets
     # Success judged on the states after each action (o_1 .. o_T), the final state included.

@@ -78,8 +78,10 @@ class TaskConfig:
     # Multi-modal tasks (transfer_cube_modes): the share of demonstrations in the first behaviour mode
     mode_ratio: float = 0.5
     # The revision of the task's scripted expert that records demonstrations (its class attribute
-    # expert_revisions lists them); null: the latest. Transfer Cube: 1 = the earlier handover, 2 = the
-    # current one (bikc/envs/experts.py, HANDOVER). Recordings of another revision get their own folder.
+    # expert_revisions lists them); null: the task's default. Transfer Cube: 1 = the earlier handover, 2 = the
+    # current one and the default (bikc/envs/experts.py, HANDOVER). Insertion: 1 = the default, 2 = the
+    # right arm servoed onto the socket's axis in the replay (InsertionServo). Recordings of another revision
+    # get their own folder.
     expert_revision: int | None = None
 
     def __post_init__(self) -> None:
@@ -96,7 +98,7 @@ class TaskConfig:
             raise ValueError(f"unknown task.variant {bad_variant}; choose from {list(VARIANTS)}")
         if self.expert_revision is not None and (isinstance(self.expert_revision, bool) or not isinstance(self.expert_revision, int)
                                                  or self.expert_revision < 1):
-            raise ValueError(f"task.expert_revision must be null (the latest) or a revision number >= 1, got {self.expert_revision!r}")
+            raise ValueError(f"task.expert_revision must be null (the task's default) or a revision number >= 1, got {self.expert_revision!r}")
         if not 0.0 <= self.mode_ratio <= 1.0:
             raise ValueError(f"task.mode_ratio must lie in [0, 1], got {self.mode_ratio}")
         if not 0.3 <= self.object_scale <= 2.0 or not 0 <= self.distractors <= MAX_DISTRACTORS:
@@ -180,9 +182,12 @@ class AlohaTask:
     dart: float = 0.0
     # trajectory.clock_steps: task resolves to this (0: no sub-stage clock for the trajectory generator)
     generator_clock_steps: int = 0
-    # the revisions of the scripted expert (task.expert_revision picks one; the last is the default); a
-    # task with more than one takes ``revision=`` in expert_plan
+    # the revisions of the scripted expert (task.expert_revision picks one; default_expert_revision, or the
+    # last, is the default); a task with more than one takes ``revision=`` in expert_plan; a recording of a
+    # revision > 1 names it in its expert version (``-<expert_revision_name><revision>``)
     expert_revisions: tuple[int, ...] = (1,)
+    default_expert_revision: int | None = None
+    expert_revision_name: str = "handover"
 
     def __init__(self, cfg: TaskConfig | None = None, **_: Any) -> None:
         self.cfg = cfg or TaskConfig()
@@ -222,13 +227,14 @@ class AlohaTask:
 
     @classmethod
     def resolve_expert_revision(cls, value: int | None) -> int:
-        """The expert revision ``task.expert_revision: value`` names (null: the latest); a clear error for
-        one this task does not have."""
+        """The expert revision ``task.expert_revision: value`` names (null: the task's default, the latest
+        unless the task says otherwise); a clear error for one this task does not have."""
+        default = cls.default_expert_revision or cls.expert_revisions[-1]
         if value is None:
-            return cls.expert_revisions[-1]
+            return default
         if value not in cls.expert_revisions:
             raise ConfigError(f"task.expert_revision={value}: task '{cls.name}' has scripted expert revision(s) "
-                              f"{list(cls.expert_revisions)}; give one of them or null (the latest, {cls.expert_revisions[-1]})")
+                              f"{list(cls.expert_revisions)}; give one of them or null (the default, {default})")
         return int(value)
 
     def expert_revision(self) -> int:

@@ -267,10 +267,70 @@ def _jitter(rng: np.random.Generator | None, noise: float):
     return draw
 
 
+class InsertionServo:
+    """Insertion's expert revision 2: while the peg approaches the socket, the right arm's joint targets are
+    corrected so that the peg's tip meets the socket's axis.
+
+    The end-effector plan is open-loop in the grippers' poses, but in the joint replay peg and socket hang
+    and swing in the fingers (the tip's offset across the socket's axis moves by up to 3 cm between steps
+    250 and 300), and revision 1's replays miss the sleeve in about 4 of 10 seeds. From step ``start`` to
+    ``stop`` the servo integrates the tip's offset across the socket's axis, measured in the replay's own
+    state (``gain`` of it a step), into a displacement of the right gripper, held after ``stop``, and maps
+    it to the right arm's six joints through the arm's position Jacobian (least squares). Measured on 60
+    seeds from 8 x 10^8 with DART 0.01: 33 of 60 replays succeed without it, 52 with gain 0.02 or 0.05.
+    One servo per episode (it keeps the integral)."""
+
+    ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+    RIGHT_ARM = slice(7, 13)  # the right arm's joints in the 14-value action
+
+    def __init__(self, start: int = 255, stop: int = 330, gain: float = 0.02) -> None:
+        self.start, self.stop, self.gain = int(start), int(stop), float(gain)
+        self.displacement = np.zeros(3)
+
+    @staticmethod
+    def tip_offset(object_state: np.ndarray) -> np.ndarray:
+        """World vector from the socket's axis to the peg's tip nearest the socket, across the axis (3,)."""
+        o = np.asarray(object_state, dtype=np.float64)
+        peg, peg_q, sock, sock_q = o[0:3], o[3:7], o[7:10], o[10:14]
+        u = quat_rotate(peg_q, np.array([1.0, 0.0, 0.0]))
+        tip = min((peg + 0.06 * u, peg - 0.06 * u), key=lambda p: float(np.linalg.norm(p - sock)))  # the peg is 12 cm long
+        local = quat_rotate(quat_conj(sock_q), tip - sock)
+        return quat_rotate(sock_q, np.array([0.0, local[1], local[2]]))
+
+    def __call__(self, t: int, physics, object_state: np.ndarray) -> np.ndarray:
+        """The correction (14,) to add to the expert's joint target at step ``t``; ``physics`` holds the
+        replay's current state (its right arm's Jacobian is read from it)."""
+        out = np.zeros(JOINTS)
+        if t < self.start:
+            return out
+        if t < self.stop:
+            self.displacement -= self.gain * self.tip_offset(object_state)
+        if not self.displacement.any():
+            return out
+        import mujoco
+
+        m, d = physics.model, physics.data
+        mujoco.mj_kinematics(m.ptr, d.ptr)
+        mujoco.mj_comPos(m.ptr, d.ptr)
+        jac = np.zeros((3, m.nv))
+        mujoco.mj_jacBody(m.ptr, d.ptr, jac, None, m.name2id("vx300s_right/gripper_link", "body"))
+        dofs = [int(m.jnt_dofadr[m.name2id(f"vx300s_right/{j}", "joint")]) for j in self.ARM_JOINTS]
+        out[self.RIGHT_ARM] = np.linalg.lstsq(jac[:, dofs], self.displacement, rcond=None)[0]
+        return out
+
+
 @dataclass
 class ExpertEpisode:
     actions: np.ndarray  # (T, 14) joint targets with normalized gripper commands
     ee_stage_flags: np.ndarray  # (T, S) stage predicates during the end-effector rollout
+    # a revision whose replay corrects itself (InsertionServo): called each replay step with (t, physics,
+    # object_state), it gives what to add to actions[t]; None: the replay plays ``actions`` as they are
+    servo: object | None = None
+
+    def target(self, t: int, physics, object_state: np.ndarray) -> np.ndarray:
+        """The expert's joint target at replay step ``t`` (``actions[t]``, corrected by the servo if any)."""
+        a = self.actions[t].astype(np.float64)
+        return a if self.servo is None else a + self.servo(t, physics, object_state)
 
 
 def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffectorSim | None = None) -> ExpertEpisode:
@@ -298,7 +358,8 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
         actions[t] = q
         actions[t, 6], actions[t, 13] = left[2], right[2]
         flags[t] = task.stage_flags(ee.contacts.geom_pairs(ee.physics))
-    return ExpertEpisode(actions=actions, ee_stage_flags=flags)
+    servo = task.expert_servo() if hasattr(task, "expert_servo") else None
+    return ExpertEpisode(actions=actions, ee_stage_flags=flags, servo=servo)
 
 
 def check_seed(task: AlohaTask, seed: int, ee: EndEffectorSim, noise: float = 0.0) -> tuple[bool, bool]:
@@ -309,7 +370,8 @@ def check_seed(task: AlohaTask, seed: int, ee: EndEffectorSim, noise: float = 0.
     ee_ok = episode_stages(plan.ee_stage_flags, task.cfg.stage_min_steps).success
     task.reset(seed)
     flags = []
-    for a in plan.actions:
+    for t in range(len(plan.actions)):
+        a = plan.target(t, task.physics, task.object_state())
         task.physics.data.ctrl[:] = joint_action_ctrl(a)
         task.physics.step(task.n_substeps)
         flags.append(task.stage_flags(task.contacts.geom_pairs(task.physics)))

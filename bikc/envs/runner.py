@@ -339,7 +339,7 @@ class ExpertPolicy:
 
     def __init__(self, task: dict[str, Any]) -> None:
         self.task = dict(task)
-        self._plans: dict[int, np.ndarray] = {}
+        self._plans: dict[int, Any] = {}  # seed -> its ExpertEpisode
         self._env = None
 
     def __getstate__(self) -> dict[str, Any]:
@@ -355,10 +355,18 @@ class ExpertPolicy:
         if self._env is None:
             self._env = TASKS.build({**self.task, "cameras": []})
         out = []
-        for seed, t in zip(obs["seed"], obs["t"], strict=True):
+        for i, (seed, t) in enumerate(zip(obs["seed"], obs["t"], strict=True)):
             seed = int(seed)
             if seed not in self._plans:
-                self._plans[seed] = plan_episode(self._env, seed).actions
-            acts = self._plans[seed]
-            out.append(acts[min(int(t), len(acts) - 1)])
+                self._plans[seed] = plan_episode(self._env, seed)
+            plan = self._plans[seed]
+            t = min(int(t), len(plan.actions) - 1)
+            if plan.servo is None:
+                out.append(plan.actions[t])
+                continue
+            # a self-correcting revision (InsertionServo) reads the arm's pose: this env is posed as observed
+            data = self._env.physics.data
+            for arm, base in ((0, 0), (1, 8)):  # physics: 6 arm joints, then the two finger slides, per arm
+                data.qpos[base : base + 6] = np.asarray(obs["qpos"][i])[7 * arm : 7 * arm + 6]
+            out.append(plan.target(t, self._env.physics, np.asarray(obs["object_state"][i])).astype(np.float32))
         return np.stack(out)

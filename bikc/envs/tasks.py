@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from bikc.envs.aloha import AlohaTask, TaskConfig, arm_entity
-from bikc.envs.experts import HANDOVER_REVISION, insertion_plan, transfer_cube_left_plan, transfer_cube_plan
+from bikc.envs.experts import (
+    HANDOVER_REVISION,
+    InsertionServo,
+    insertion_plan,
+    transfer_cube_left_plan,
+    transfer_cube_plan,
+)
 from bikc.registry import TASKS
 
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
@@ -148,7 +154,19 @@ class Insertion(AlohaTask):
     generator_clock_steps = 200
     PEG_Z = 0.01
     SOCKET_Z = 0.022
-    expert_plan = staticmethod(insertion_plan)
+    # task.expert_revision: 1 (the default) replays the end-effector plan as it is; 2 servoes the right arm
+    # onto the socket's axis in the replay while the peg approaches (bikc/envs/experts.py, InsertionServo)
+    expert_revisions = (1, 2)
+    default_expert_revision = 1
+    expert_revision_name = "servo"
+
+    @staticmethod
+    def expert_plan(obj, start, rng, noise, revision: int = 1):
+        return insertion_plan(obj, start, rng, noise)
+
+    def expert_servo(self):
+        """A fresh servo for one replay of revision 2 (None for revision 1)."""
+        return InsertionServo() if self.expert_revision() == 2 else None
 
     @staticmethod
     def sample_objects(rng):
