@@ -40,36 +40,35 @@ TURNED_DEG = 20.0
 CLASSES = ("not lifted", "dropped", "peg turned", "jammed", "elsewhere")
 
 
-def _rotate_inv(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """v (T, 3) in the frames of unit quaternions q (T, 4; [w, x, y, z]): R(q)^T v, row by row."""
-    w, u = q[:, :1], -q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """v (T, 3) rotated by unit quaternions q (T, 4; MuJoCo's [w, x, y, z]), row by row: a batched
+    bikc.envs.rotations.quat_rotate."""
     w, u = q[:, :1], q[:, 1:]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
+
+
+def _conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def rollout_geometry(object_state: np.ndarray) -> dict[str, np.ndarray]:
     """Per step: the peg's centre in the socket's frame (T, 3) and the angle (deg) between their axes."""
     o = np.asarray(object_state, dtype=np.float64)
     peg, peg_q, sock, sock_q = o[:, 0:3], o[:, 3:7], o[:, 7:10], o[:, 10:14]
-    rel = _rotate_inv(sock_q, peg - sock)
+    rel = _rotate(_conj(sock_q), peg - sock)
     x = np.tile([1.0, 0.0, 0.0], (len(o), 1))
-    axis = _rotate_inv(sock_q, _rotate(peg_q, x))
+    axis = _rotate(_conj(sock_q), _rotate(peg_q, x))
     angle = np.degrees(np.arccos(np.clip(np.abs(axis[:, 0]), 0.0, 1.0)))
     return {"rel": rel, "angle": angle}
 
 
-def classify(object_state: np.ndarray, success: bool, table_z: float = 0.0) -> str | None:
+def classify(object_state: np.ndarray, success: bool) -> str | None:
     """The failure class of one rollout (None for a success)."""
     if success:
         return None
     o = np.asarray(object_state, dtype=np.float64)
-    peg_z, sock_z = o[:, 2] - table_z, o[:, 9] - table_z
+    peg_z, sock_z = o[:, 2], o[:, 9]  # the table's top is at z = 0
     if peg_z.max() < LIFT_M or sock_z.max() < LIFT_M:
         return "not lifted"
     if peg_z[-1] < LIFT_M or sock_z[-1] < LIFT_M:

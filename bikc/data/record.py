@@ -122,7 +122,7 @@ def expert_version(env) -> str:
     from bikc.envs.experts import EXPERT_VERSION
 
     revision = env.expert_revision()
-    return EXPERT_VERSION + (f"-{getattr(env, 'expert_revision_name', 'handover')}{revision}" if revision > 1 else "")
+    return EXPERT_VERSION + (f"-{env.expert_revision_name}{revision}" if revision > 1 else "")
 
 
 def record_episode(env, seed: int, noise: float = 0.0, jpeg_quality: int = 90, ee=None, dart: float = 0.0,

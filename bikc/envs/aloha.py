@@ -249,6 +249,11 @@ class AlohaTask:
         raise BikcError(f"task '{cls.name}' has no scripted expert to record demonstrations with: give data.path "
                         f"(e.g. episodes imported with tools/import_aloha.py), or implement {cls.__name__}.expert_plan")
 
+    def expert_servo(self):
+        """A fresh corrector for one joint replay of the expert (a revision whose replay corrects itself, as
+        :class:`bikc.envs.experts.InsertionServo`), or None: the replay plays the planned targets as they are."""
+        return None
+
     def new_episode(self) -> None:
         """Forget what a stateful task tracks over an episode (called by ``reset`` and before an expert's
         end-effector rollout, which reads the same stage predicates)."""
@@ -331,6 +336,13 @@ class AlohaTask:
         return np.stack([(xpos[f"vx300s_{side}/left_finger_link"] + xpos[f"vx300s_{side}/right_finger_link"]) / 2
                          for side in ("left", "right")]).astype(np.float32)
 
+    def pose_arms(self, q: np.ndarray) -> None:
+        """Write the six arm joints of each arm of a joint state (14 values, the observation's layout) into
+        this env's physics state; fingers, objects and derived quantities are left as they are."""
+        q = np.asarray(q)
+        for arm, base in ((0, 0), (1, 8)):  # physics: 6 arm joints, then the two finger slides, per arm
+            self.physics.data.qpos[base : base + 6] = q[7 * arm : 7 * arm + 6]
+
     def fingers_for(self, qpos: np.ndarray) -> np.ndarray:
         """Finger positions (T, 2, 3), as :meth:`finger_positions` gives them, of recorded joint states
         (T, 14): each state posed by forward kinematics, nothing simulated; the env's own state is put back. A
@@ -346,8 +358,8 @@ class AlohaTask:
         out = np.zeros((len(qpos), 2, 3), dtype=np.float32)
         try:
             for t, q in enumerate(qpos):
-                for arm, base in ((0, 0), (1, 8)):  # physics: 6 arm joints, then the two finger slides, per arm
-                    data.qpos[base : base + 6] = q[7 * arm : 7 * arm + 6]
+                self.pose_arms(q)
+                for arm, base in ((0, 0), (1, 8)):
                     finger = GRIPPER_POS_CLOSE + q[7 * arm + 6] * (GRIPPER_POS_OPEN - GRIPPER_POS_CLOSE)
                     data.qpos[base + 6 : base + 8] = (finger, -finger)
                 mjlib.mj_kinematics(self.physics.model.ptr, data.ptr)  # body poses only: no contacts, no dynamics

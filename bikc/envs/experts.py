@@ -358,8 +358,7 @@ def plan_episode(task: AlohaTask, seed: int, noise: float = 0.0, ee: EndEffector
         actions[t] = q
         actions[t, 6], actions[t, 13] = left[2], right[2]
         flags[t] = task.stage_flags(ee.contacts.geom_pairs(ee.physics))
-    servo = task.expert_servo() if hasattr(task, "expert_servo") else None
-    return ExpertEpisode(actions=actions, ee_stage_flags=flags, servo=servo)
+    return ExpertEpisode(actions=actions, ee_stage_flags=flags, servo=task.expert_servo())
 
 
 def check_seed(task: AlohaTask, seed: int, ee: EndEffectorSim, noise: float = 0.0) -> tuple[bool, bool]:

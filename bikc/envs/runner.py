@@ -364,9 +364,6 @@ class ExpertPolicy:
             if plan.servo is None:
                 out.append(plan.actions[t])
                 continue
-            # a self-correcting revision (InsertionServo) reads the arm's pose: this env is posed as observed
-            data = self._env.physics.data
-            for arm, base in ((0, 0), (1, 8)):  # physics: 6 arm joints, then the two finger slides, per arm
-                data.qpos[base : base + 6] = np.asarray(obs["qpos"][i])[7 * arm : 7 * arm + 6]
+            self._env.pose_arms(obs["qpos"][i])  # a self-correcting revision (InsertionServo) reads the arm's pose
             out.append(plan.target(t, self._env.physics, np.asarray(obs["object_state"][i])).astype(np.float32))
         return np.stack(out)
