@@ -235,6 +235,17 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     assert sum(held[b]["rollouts"] for b in ("closer", "within", "farther")) == lifted  # every rollout that lifted it
     bad = fit("--run", str(run), "--rollouts", "-1", tool="diagnose.py")
     assert bad.returncode == 2 and "--rollouts must be >= 0" in bad.stderr and "Traceback" not in bad.stderr
+    # --trace and --json elsewhere keep the first trace and figures: one rollout under an override
+    before = (run / "rollouts_trace.npz").read_bytes()
+    out = fit("--run", str(run), "--draws", "2", "--stride", "50", "--rollouts", "1", "--trace", str(tmp_path / "t" / "smooth.npz"),
+              "--json", str(tmp_path / "t" / "smooth.json"), "evaluate.chunk_smoothing=3", tool="diagnose.py")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert np.load(tmp_path / "t" / "smooth.npz")["seeds"].tolist() == [900_000_000]
+    assert json.loads((tmp_path / "t" / "smooth.json").read_text())["rollouts"]["rollouts"] == 1
+    assert (run / "rollouts_trace.npz").read_bytes() == before and json.loads((run / "diagnose.json").read_text()) == diag
+    for args, says in ((["--trace", "x.npz"], "give --rollouts N as well"), (["--rollouts", "1", "--trace", "x.csv"], "ending in .npz")):
+        bad = fit("--run", str(run), *args, tool="diagnose.py")
+        assert bad.returncode == 2 and says in bad.stderr and "Traceback" not in bad.stderr
     assert diag["keypose_predictor"]["random"]["l2_left"] > 0 and diag["keypose_predictor"]["draws"] == 2
     assert diag["trajectory"]["random"]["spread_std"] > 0 and "deterministic" in diag["trajectory"]
     # roughness of one draw and of the demonstrations, and the demonstrations' executed action step

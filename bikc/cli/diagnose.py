@@ -5,6 +5,7 @@ Examples:
   python tools/diagnose.py --run runs/transfer_cube/cp/sweep --draws 8 --stride 2
   python tools/diagnose.py --run runs/transfer_cube/bikc_plus/sweep evaluate.eps=0.1 --json out.json
   python tools/diagnose.py --run runs/insertion/cp/sweep_s0 --rollouts 100
+  python tools/diagnose.py --run runs/insertion/cp/sweep_s0 --rollouts 100 evaluate.chunk_smoothing=5 --trace smooth.npz
 
 For the keypose predictor: per-arm L2 error of random samples (the paper's sampling) and of the
 deterministic sample, the spread of random samples around their mean, and the fraction of samples
@@ -15,7 +16,7 @@ With --rollouts N, closed-loop rollouts on tuning seeds with every step recorded
 actions are at new chunks and within them, how low lifted objects hang below the fingers, how far they
 slide down the fingers after the lift, when drops begin, in successes against failures, and how the rollouts'
 grasps succeed inside and outside the range the demonstrations held each object in; the demonstrations' own
-slide beside the rollouts' (traces in <run>/rollouts_trace.npz).
+slide beside the rollouts' (traces in <run>/rollouts_trace.npz, or the file --trace names).
 Held-out episodes are the run's validation episodes (train.val_episodes, the last ones of the dataset).
 """
 
@@ -47,6 +48,8 @@ def main() -> int:
     p.add_argument("--rollouts", type=int, default=0,
                    help="also trace this many closed-loop rollouts on tuning seeds (never evaluation seeds; default 0: none)")
     p.add_argument("--json", type=Path, help="also write the figures as JSON here (default <run>/diagnose.json)")
+    p.add_argument("--trace", type=Path, help="with --rollouts: write the per-step traces here (default <run>/rollouts_trace.npz; "
+                   "name another file to keep an earlier trace, e.g. one under other evaluate.* overrides)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="config overrides (evaluate.eps, evaluate.checkpoint, ...)")
     args = p.parse_args()
     setup_logging()
@@ -80,6 +83,10 @@ def main() -> int:
     kp_ckpt = trained(args.run / "keypose_predictor") if cfg.trajectory.keypose != "none" else None
     if args.rollouts < 0:
         raise BikcError(f"--rollouts must be >= 0, got {args.rollouts}")
+    if args.trace is not None and not args.rollouts:
+        raise BikcError("--trace names where --rollouts' traces go: give --rollouts N as well")
+    if args.trace is not None and args.trace.suffix != ".npz":
+        raise BikcError(f"--trace {args.trace}: the traces are a NumPy .npz archive; name a file ending in .npz")
     if args.rollouts and traj_ckpt is None:
         raise BikcError(f"--rollouts: {args.run} has no trained trajectory generator to roll out")
     if traj_ckpt is None and kp_ckpt is None:
@@ -149,16 +156,20 @@ def main() -> int:
         print(f"  median (fire step - keypose step) per keypose: {lr['fire_minus_keypose_step_by_keypose']}")
         print(f"  keyposes per episode: {lr['keyposes_per_episode']}")
     if args.rollouts:
-        report["rollouts"] = _trace_rollouts(args.run, cfg, args.rollouts, demonstrations)
+        report["rollouts"] = _trace_rollouts(args.run, cfg, args.rollouts, demonstrations,
+                                             args.trace or args.run / "rollouts_trace.npz")
     stem = "diagnose" + ("" if args.split == "val" else "_train") + (f"_member-{args.member}" if args.member else "")
     out = args.json or args.run / f"{stem}.json"
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    tmp.replace(out)  # never a half-written JSON left looking valid
     print(f"figures: {out}")
     return 0
 
-def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list) -> dict:
+def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list, out: Path) -> dict:
     """Closed-loop rollouts of the run's deployed policy on tuning seeds with every step recorded: prints what
-    they say about the failures, writes the traces to <run>/rollouts_trace.npz, returns the figures."""
+    they say about the failures, writes the traces to `out` (an .npz), returns the figures."""
     import numpy as np
 
     from bikc.config import section
@@ -181,7 +192,7 @@ def _trace_rollouts(run: Path, cfg, n: int, demonstrations: list) -> dict:
                        trace=True, setup=policy_plugin_set(cfg, policy))
     with progress_bar(total=n, desc="traced rollouts", unit="rollout") as bar:
         episodes = evaluate(policy, spec, advance=bar.update)["episodes"]
-    out = run / "rollouts_trace.npz"
+    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez_compressed(tmp, seeds=np.asarray(seeds), success=np.asarray([e["success"] for e in episodes]),
                         **{f"seed{e['seed']}_{k}": v for e in episodes for k, v in e["trace"].items()})
