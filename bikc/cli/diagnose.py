@@ -27,6 +27,7 @@ import json
 from pathlib import Path
 
 from bikc.cli.common import console_script, plugin_dirs, setup_logging
+from bikc.files import atomic_write_text
 from bikc.robot import ARM
 
 
@@ -159,11 +160,7 @@ def main() -> int:
         report["rollouts"] = _trace_rollouts(args.run, cfg, args.rollouts, demonstrations,
                                              args.trace or args.run / "rollouts_trace.npz")
     stem = "diagnose" + ("" if args.split == "val" else "_train") + (f"_member-{args.member}" if args.member else "")
-    out = args.json or args.run / f"{stem}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(out)  # never a half-written JSON left looking valid
+    out = atomic_write_text(args.json or args.run / f"{stem}.json", json.dumps(report, indent=2) + "\n")
     print(f"figures: {out}")
     return 0
 
