@@ -286,6 +286,7 @@ class InsertionServo:
     def __init__(self, start: int = 255, stop: int = 330, gain: float = 0.02) -> None:
         self.start, self.stop, self.gain = int(start), int(stop), float(gain)
         self.displacement = np.zeros(3)
+        self._ids: tuple[object, int, list[int]] | None = None  # (model, gripper body id, arm dof addresses)
 
     @staticmethod
     def tip_offset(object_state: np.ndarray) -> np.ndarray:
@@ -312,9 +313,12 @@ class InsertionServo:
         m, d = physics.model, physics.data
         mujoco.mj_kinematics(m.ptr, d.ptr)
         mujoco.mj_comPos(m.ptr, d.ptr)
+        if self._ids is None or self._ids[0] is not m.ptr:  # looked up once per model, not every step
+            self._ids = (m.ptr, m.name2id("vx300s_right/gripper_link", "body"),
+                         [int(m.jnt_dofadr[m.name2id(f"vx300s_right/{j}", "joint")]) for j in self.ARM_JOINTS])
+        _, body, dofs = self._ids
         jac = np.zeros((3, m.nv))
-        mujoco.mj_jacBody(m.ptr, d.ptr, jac, None, m.name2id("vx300s_right/gripper_link", "body"))
-        dofs = [int(m.jnt_dofadr[m.name2id(f"vx300s_right/{j}", "joint")]) for j in self.ARM_JOINTS]
+        mujoco.mj_jacBody(m.ptr, d.ptr, jac, None, body)
         out[self.RIGHT_ARM] = np.linalg.lstsq(jac[:, dofs], self.displacement, rcond=None)[0]
         return out
 
