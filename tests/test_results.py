@@ -76,6 +76,27 @@ def test_compare_adds_a_mean_over_training_seeds(tmp_path):
     assert (tmp_path / "cmp_transfer_cube.png").is_file()
 
 
+def test_compare_evals_get_a_mean_over_training_seeds_per_label(tmp_path):
+    """--evals: the evaluations of one label (a variant) made on runs of different seeds get their own mean row;
+    two labels are never averaged together."""
+    for seed, t, tv in ((0, 5, 2), (1, 7, 4), (2, 9, 9)):
+        run = fake_run(tmp_path, "bikc_plus", f"sweep_s{seed}", seed, t)
+        for label, hits in (("bikc_plus, variant", tv), ("bikc_plus, other", 10 - tv)):
+            ev = run / "evals" / label.replace(", ", "_")
+            ev.mkdir(parents=True)
+            res = json.loads((run / "results.json").read_text())
+            b = block([[True, True, i < hits] for i in range(10)])
+            res.update({"method": label, "aggregate": aggregate([b], STAGES), "blocks": [b]})
+            (ev / "results.json").write_text(json.dumps(res))
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), str(tmp_path / "transfer_cube" / "bikc_plus"),
+                          "--run-name", "sweep_s*", "--evals", "--out", str(tmp_path / "cmp")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "| bikc_plus (mean of 3 seeds) | 100.0 | 100.0 | 70.0 ± 16.3 |" in out.stdout
+    assert "| bikc_plus, variant (mean of 3 seeds) | 100.0 | 100.0 | 50.0 ± 29.4 |" in out.stdout
+    assert "| bikc_plus, other (mean of 3 seeds) | 100.0 | 100.0 | 50.0 ± 29.4 |" in out.stdout
+    assert out.stdout.count("(mean of 3 seeds)") == 3
+
+
 def test_compare_never_averages_tuning_and_evaluation_seed_results(tmp_path):
     fake_run(tmp_path, "cp", "e_s0", 0, 4)
     fake_run(tmp_path, "cp", "e_s1", 1, 6)

@@ -8,7 +8,8 @@ Examples:
 Each path is a run folder (with results.json) or a method folder (its latest evaluated run is used, or
 the runs whose names match --run-name, a shell-style pattern); evaluations made with tools/eval.py
 (``<run>/evals/<time>``) are added with --evals. When several runs of one method were trained with
-different seeds, a row "<method> (mean of N seeds)" gives the mean ± std over the seeds:
+different seeds, a row "<method> (mean of N seeds)" gives the mean ± std over the seeds (with --evals, also
+over the evaluations of one label, e.g. a variant, made on runs of different seeds):
   python tools/compare.py runs/transfer_cube/* --run-name 'sweep_s*'
 """
 
@@ -82,7 +83,7 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
                     res = read_results(ev)
                     if res is not None:
                         rows.append({"method": res.get("method", run.parent.name), "results": res,
-                                     "wall_minutes": None, "run": ev})
+                                     "wall_minutes": None, "run": ev, "seed": run_seed(run, res)})
     if not rows:
         raise BikcError(f"no evaluated runs (results.json) under {', '.join(map(str, paths))}")
     return sorted(rows, key=lambda r: (ORDER.index(r["method"]) if r["method"] in ORDER else len(ORDER), r["method"]))
