@@ -134,7 +134,11 @@ def test_task_expert_revision_resolves_to_the_latest_and_names_the_dataset_folde
     assert dataset_dir(old).name == "transfer_cube_state"
     assert stage_key(old, "fit_trajectory") != stage_key(cfg, "fit_trajectory")  # other demonstrations, other stages
     assert stage_key(load_config(state, ["task.expert_revision=2"]), "fit_trajectory") == stage_key(cfg, "fit_trajectory")
-    assert load_config(state, ["task=insertion"]).task.expert_revision == 1  # Insertion has one expert
+    insertion = load_config(state, ["task=insertion"])  # Insertion's default is its servoed expert, 2, too
+    assert insertion.task.expert_revision == 2 and dataset_dir(insertion).name == "insertion_state_dart0.01x10_expert2"
+    earlier = load_config(state, ["task=insertion", "task.expert_revision=1"])
+    assert dataset_dir(earlier).name == "insertion_state_dart0.01x10"  # revision 1's recordings keep their folder
+    assert stage_key(earlier, "fit_keypose") != stage_key(insertion, "fit_keypose")
     assert load_config(save_config(cfg, tmp_path / "run")).task.expert_revision == 2  # saved resolved
     with pytest.raises(ConfigError, match=r"task.expert_revision=3: task 'transfer_cube' has .*\[1, 2\]; give one of them or null"):
         load_config(state, ["task.expert_revision=3"])
@@ -148,7 +152,7 @@ def test_data_dart_task_resolves_to_each_tasks_choice(tmp_path):
     state = REPO / "configs/state/bikc_plus.yaml"
     assert load_config(state).data.dart == 0.0  # Transfer Cube records the clean demonstrations
     insertion = load_config(state, ["task=insertion"])
-    assert insertion.data.dart == 0.01 and dataset_dir(insertion).name == "insertion_state_dart0.01x10"
+    assert insertion.data.dart == 0.01 and dataset_dir(insertion).name == "insertion_state_dart0.01x10_expert2"
     assert load_config(state, ["task=insertion", "data.dart=0"]).data.dart == 0.0  # an int is a std too
     assert load_config(REPO / "configs/small/bikc_plus.yaml", ["task=insertion"]).data.dart == 0.0
     again = load_config(save_config(insertion, tmp_path / "run"))  # saved resolved: the number, not "task"

@@ -180,12 +180,12 @@ def test_transfer_expert_revisions_move_only_the_receivers_handover_and_record_a
         assert next(iter(read_episodes(out))).meta["expert_version"] == version
     with pytest.raises(ConfigError, match=r"task.expert_revision=3: task 'transfer_cube' has scripted expert revision\(s\) \[1, 2\]"):
         make("transfer_cube", cameras=[], expert_revision=3).expert_revision()
-    with pytest.raises(ConfigError, match=r"task 'insertion' has scripted expert revision\(s\) \[1, 2\]; give one of them or null \(the default, 1\)"):
+    with pytest.raises(ConfigError, match=r"task 'insertion' has scripted expert revision\(s\) \[1, 2\]; give one of them or null \(the default, 2\)"):
         make("insertion", cameras=[], expert_revision=3).expert_revision()
 
 
 def test_insertion_expert_revision_2_servoes_the_right_arm_onto_the_socket_in_the_replay(tmp_path):
-    """task.expert_revision=2 on Insertion (1 stays the default): the replay's right-arm targets are corrected
+    """task.expert_revision=2 on Insertion (the default; 1 is the earlier expert): the replay's right-arm targets are corrected
     from step 255 on so that the peg's tip meets the socket's axis, the recorded actions are the corrected
     targets (identical to revision 1's before the servo starts, the left arm and grippers untouched), and
     seeds whose revision-1 replay misses the sleeve go in; a recording names the revision."""
@@ -193,7 +193,7 @@ def test_insertion_expert_revision_2_servoes_the_right_arm_onto_the_socket_in_th
     from bikc.data.shards import read_episodes
     from bikc.envs.experts import EndEffectorSim, InsertionServo
 
-    old, new = make("insertion", cameras=[]), make("insertion", cameras=[], expert_revision=2)
+    old, new = make("insertion", cameras=[], expert_revision=1), make("insertion", cameras=[])
     assert (old.expert_revision(), new.expert_revision()) == (1, 2)
     assert old.expert_servo() is None and isinstance(new.expert_servo(), InsertionServo)
     seeds = range(800_000_004, 800_000_007)  # revision 1's replays of these miss the sleeve (measured: 0 of 3)
@@ -337,5 +337,5 @@ def test_expert_policy_plays_insertion_revision_2_as_the_replay_does():
     recorded = record_episode(make("insertion", cameras=[], expert_revision=2), seed)[0].arrays["action"]
     out = evaluate(ExpertPolicy(task), RolloutSpec(task=task, seeds=[seed], workers=1, batch_size=1, trace=True))
     played = out["episodes"][0]["trace"]["action"]
-    assert np.abs(recorded[300:, 7:13] - plan_episode(make("insertion", cameras=[]), seed).actions[300:, 7:13]).max() > 1e-3
+    assert np.abs(recorded[300:, 7:13] - plan_episode(make("insertion", cameras=[], expert_revision=1), seed).actions[300:, 7:13]).max() > 1e-3
     np.testing.assert_allclose(played, recorded[: len(played)], atol=1e-5)

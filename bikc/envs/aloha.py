@@ -79,8 +79,8 @@ class TaskConfig:
     mode_ratio: float = 0.5
     # The revision of the task's scripted expert that records demonstrations (its class attribute
     # expert_revisions lists them); null: the task's default. Transfer Cube: 1 = the earlier handover, 2 = the
-    # current one and the default (bikc/envs/experts.py, HANDOVER). Insertion: 1 = the default, 2 = the
-    # right arm servoed onto the socket's axis in the replay (InsertionServo). Recordings of another revision
+    # current one and the default (bikc/envs/experts.py, HANDOVER). Insertion: 1 = the earlier expert, 2 =
+    # the right arm servoed onto the socket's axis in the replay (InsertionServo) and the default. Recordings of another revision
     # get their own folder.
     expert_revision: int | None = None
 
