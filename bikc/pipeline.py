@@ -317,7 +317,10 @@ def _fit(ctx: RunContext, level: str, member: int = 0) -> None:
                         f"resuming from {resume.name}" if resume else "starting this level again")
     trainer.fit(model, datamodule=dm, ckpt_path=str(resume) if resume else None, weights_only=True)
     if trainer.is_global_zero:
-        trainer.save_checkpoint(last)  # the final weights (and EMA), whatever step the last validation ran at
+        # the final weights (and EMA), whatever step the last validation ran at; the whole training state
+        # (optimizer, callbacks), so a later, longer fit resumes from it. Said explicitly: Lightning otherwise
+        # logs that weights_only defaults to False, which reads like an unrestricted load (it is a save).
+        trainer.save_checkpoint(last, weights_only=False)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     atomic_write_text(out / "fit.json", json.dumps({"steps": trainer.global_step, "metrics": metrics,
                                                      "best": trainer.checkpoint_callback.best_model_path}, indent=2) + "\n")

@@ -139,6 +139,7 @@ def test_end_to_end_tiny_state_config_then_skip_and_invalidate(tmp_path):
     out = fit(*common, "train.snapshot_every_steps=2")  # kept snapshots change no weights: the skip below still skips
     assert out.returncode == 0, out.stderr[-3000:]
     assert "keypose_predictor: training on the CPU with 1 torch threads" in out.stderr
+    assert "weights_only` was not set" not in out.stderr  # the final save says what it saves (the whole state)
     run = tmp_path / "runs" / "transfer_cube" / "bikc_plus" / "e2e"
     for level, metric, steps in (("keypose_predictor", "val/keypose_l2", 4), ("trajectory", "val/action_mse", 3)):
         info = json.loads((run / level / "fit.json").read_text())
