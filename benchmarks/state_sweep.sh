@@ -62,8 +62,8 @@ for task in $TASKS; do
       done
     fi
   fi
-  $PY tools/compare.py runs/$task/* --run-name "${NAME}_s*" --out "runs/$task/comparison_$NAME"
-  [ "$VARIANTS" = 1 ] && $PY tools/compare.py runs/$task/* --run-name "${NAME}_s*" --evals --out "runs/$task/comparison_${NAME}_variants" > /dev/null
+  $PY tools/compare.py runs/$task/* --run-name "${NAME}_s*" --against cp --out "runs/$task/comparison_$NAME"
+  [ "$VARIANTS" = 1 ] && $PY tools/compare.py runs/$task/* --run-name "${NAME}_s*" --evals --against cp --out "runs/$task/comparison_${NAME}_variants" > /dev/null
 done
 if [ "$VARIANTS" = 1 ]; then
   for task in $TASKS; do

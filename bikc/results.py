@@ -42,6 +42,17 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def difference_interval(s1: int, n1: int, s2: int, n2: int, z: float = 1.959964) -> tuple[float, float]:
+    """A 95% interval (default z) for the difference of two binomial proportions s1/n1 - s2/n2:
+    Newcombe's hybrid score interval, built from the two Wilson intervals (it stays inside [-1, 1] and
+    keeps its coverage near 0 and 1, where the Wald interval does not)."""
+    p1, p2 = (s1 / n1 if n1 else 0.0), (s2 / n2 if n2 else 0.0)
+    l1, u1 = wilson_interval(s1, n1, z)
+    l2, u2 = wilson_interval(s2, n2, z)
+    d = p1 - p2
+    return (d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2), d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
+
+
 # the per-block figures that aggregate and seed_mean take the mean and std of
 SUMMARY_FIGURES = ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds", "action_step_rad", "drop_rate")
 
@@ -195,6 +206,52 @@ def seed_mean(rows: Sequence[dict[str, Any]], method: str) -> dict[str, Any]:
     results = {k: v for k, v in rows[0]["results"].items() if k not in ("modes", "keyposes")}  # per-run figures stay per run
     return {"method": method, "results": {**results, "aggregate": agg, "seeds": [r.get("seed") for r in rows]},
             "wall_minutes": float(np.mean(walls)) if walls else None}
+
+
+def difference_table(rows: Sequence[dict[str, Any]], against: str) -> str:
+    """Each method's overall success minus that of ``against``, in percentage points, for rows of one task.
+
+    Rows are paired by variant and seed set: a row's variant is its label after its base method's name
+    (``base``, e.g. "bikc_plus, temporal ensembling" -> ", temporal ensembling"), so "cp, temporal ensembling"
+    is compared with "bikc_plus, temporal ensembling" and never with the chunked "bikc_plus". Seed-mean rows
+    are skipped: the runs themselves are paired. The difference is that of the means over training seeds;
+    per-seed differences are given where both methods have the seed, with their std; the interval is
+    Newcombe's 95% interval over the pooled rollouts (it holds the rollouts' sampling error, not the
+    spread between training seeds)."""
+    groups: dict[tuple[str, str, str | None], list[dict[str, Any]]] = {}
+    for r in rows:
+        base = r.get("base")
+        if base is None or "(mean of" in r["method"]:
+            continue
+        variant = r["method"][len(base):] if r["method"].startswith(base) else ", " + r["method"]
+        groups.setdefault((base, variant, r["results"].get("seed_set")), []).append(r)
+    lines = []
+    for (base, variant, seed_set), group in groups.items():
+        ref = groups.get((against, variant, seed_set))
+        if base == against or not ref:
+            continue
+
+        def pooled(g: list[dict[str, Any]]) -> tuple[float, int, int]:
+            aggs = [r["results"]["aggregate"] for r in g]
+            succ = sum(int(a.get("successes", round(a["overall"]["mean"] * a["rollouts"]))) for a in aggs)
+            return float(np.mean([a["overall"]["mean"] for a in aggs])), succ, sum(a["rollouts"] for a in aggs)
+
+        (m1, s1, n1), (m2, s2, n2) = pooled(group), pooled(ref)
+        by_seed = {r.get("seed"): r["results"]["aggregate"]["overall"]["mean"] for r in ref if r.get("seed") is not None}
+        paired = [(r["seed"], r["results"]["aggregate"]["overall"]["mean"] - by_seed[r["seed"]]) for r in group
+                  if r.get("seed") in by_seed]
+        seeds = [sd for sd, _ in paired]
+        per_seed = "/".join(f"{100 * d:+.1f}" for _, d in sorted(paired)) if len(set(seeds)) == len(seeds) and paired else "–"
+        spread = f"{100 * float(np.std([d for _, d in paired])):.1f}" if len(paired) > 1 and per_seed != "–" else "–"
+        lo, hi = difference_interval(s1, n1, s2, n2)
+        name = f"{base} − {against}{variant}" + (" [tuning seeds]" if seed_set == "tuning" else "")
+        lines.append(f"| {name} | {len(group)} / {len(ref)} | {per_seed} | {100 * (m1 - m2):+.1f} | {spread} | "
+                     f"{100 * lo:+.1f} to {100 * hi:+.1f} |")
+    if not lines:
+        return ""
+    head = ("| difference | runs | per training seed (points) | mean (points) | std over seeds | 95% interval (rollouts) |\n"
+            "|---|---|---|---|---|---|\n")
+    return head + "\n".join(lines) + "\n"
 
 
 def _ci(ci: Sequence[float] | None) -> str:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from bikc.envs.metrics import EpisodeStages, summarize
-from bikc.results import aggregate, markdown_table, seed_mean, wilson_interval
+from bikc.results import aggregate, difference_interval, markdown_table, seed_mean, wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ["grasp", "lift", "transfer"]
@@ -106,3 +106,44 @@ def test_compare_never_averages_tuning_and_evaluation_seed_results(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "| cp (mean of 2 seeds) | 100.0 | 100.0 | 50.0 ± 10.0 |" in out.stdout  # the two evaluation-seed runs only
     assert "| cp [tuning seeds] | 100.0 | 100.0 | 100.0 |" in out.stdout and "mean of 3" not in out.stdout
+
+
+def test_difference_interval_known_values():
+    # Newcombe (1998), Stat. Med. 17:873, example (a): 56/70 - 48/80, hybrid score interval 0.0524 to 0.3339
+    lo, hi = difference_interval(56, 70, 48, 80)
+    assert lo == pytest.approx(0.0524, abs=1e-4) and hi == pytest.approx(0.3339, abs=1e-4)
+    lo, hi = difference_interval(10, 10, 0, 10)  # stays inside [-1, 1] at the extremes
+    assert 0.0 < lo < hi <= 1.0
+
+
+def test_compare_against_pairs_methods_and_variants(tmp_path):
+    """--against cp: BiKC+ minus CP per seed, their mean and spread and Newcombe's interval; a variant is paired
+    only with the same variant of CP, and a variant CP lacks gets no row."""
+    for seed, bp, cp, bv, cv in ((0, 7, 5, 3, 6), (1, 9, 5, 3, 6)):
+        for method, hits, vhits in (("bikc_plus", bp, bv), ("cp", cp, cv)):
+            run = fake_run(tmp_path, method, f"sweep_s{seed}", seed, hits)
+            for label, n in ((f"{method}, variant", vhits), (f"{method}, only mine", 1)):
+                if method == "cp" and label.endswith("only mine"):
+                    continue
+                ev = run / "evals" / label.replace(", ", "_")
+                ev.mkdir(parents=True)
+                res = json.loads((run / "results.json").read_text())
+                b = block([[True, True, i < n] for i in range(10)])
+                res.update({"method": label, "aggregate": aggregate([b], STAGES), "blocks": [b]})
+                (ev / "results.json").write_text(json.dumps(res))
+    root = tmp_path / "transfer_cube"
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), str(root / "bikc_plus"), str(root / "cp"),
+                          "--run-name", "sweep_s*", "--evals", "--against", "cp", "--out", str(tmp_path / "cmp")],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    lo, hi = difference_interval(16, 20, 10, 20)
+    assert f"| bikc_plus − cp | 2 / 2 | +20.0/+40.0 | +30.0 | 10.0 | {100 * lo:+.1f} to {100 * hi:+.1f} |" in out.stdout
+    lo, hi = difference_interval(6, 20, 12, 20)
+    assert f"| bikc_plus − cp, variant | 2 / 2 | -30.0/-30.0 | -30.0 | 0.0 | {100 * lo:+.1f} to {100 * hi:+.1f} |" in out.stdout
+    assert "only mine |" not in out.stdout.split("minus cp's")[1]  # CP has no such variant: nothing to subtract
+    assert (tmp_path / "cmp.md").read_text().count("| bikc_plus − cp") == 2
+    # a method that is not in the table is said so, not an empty table
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), str(root / "bikc_plus"), "--run-name", "sweep_s*",
+                          "--against", "act", "--out", str(tmp_path / "cmp2")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "(no runs of act to compare with on transfer_cube)" in out.stdout

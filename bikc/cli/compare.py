@@ -11,6 +11,10 @@ the runs whose names match --run-name, a shell-style pattern); evaluations made 
 different seeds, a row "<method> (mean of N seeds)" gives the mean ± std over the seeds (with --evals, also
 over the evaluations of one label, e.g. a variant, made on runs of different seeds):
   python tools/compare.py runs/transfer_cube/* --run-name 'sweep_s*'
+With --against METHOD, a second table gives each other method's overall success minus METHOD's, pairing
+each variant with the same variant of METHOD (e.g. "bikc_plus, temporal ensembling" with "cp, temporal
+ensembling") on the same seed set:
+  python tools/compare.py runs/insertion/bikc_plus runs/insertion/cp --run-name 'servo_s*' --evals --against cp
 """
 
 from __future__ import annotations
@@ -77,13 +81,14 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
                 stamps = read_stamps(run)
                 wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0 if stamps else None
                 rows.append({"method": res.get("method", run.parent.name), "results": res, "wall_minutes": wall, "run": run,
-                             "seed": run_seed(run, res)})
+                             "seed": run_seed(run, res), "base": res.get("method", run.parent.name)})
+            base = (res or {}).get("method", run.parent.name)  # an evaluation's label starts with its run's method
             if with_evals and (run / "evals").is_dir():
                 for ev in sorted((run / "evals").iterdir()):
                     res = read_results(ev)
                     if res is not None:
                         rows.append({"method": res.get("method", run.parent.name), "results": res,
-                                     "wall_minutes": None, "run": ev, "seed": run_seed(run, res)})
+                                     "wall_minutes": None, "run": ev, "seed": run_seed(run, res), "base": base})
     if not rows:
         raise BikcError(f"no evaluated runs (results.json) under {', '.join(map(str, paths))}")
     return sorted(rows, key=lambda r: (ORDER.index(r["method"]) if r["method"] in ORDER else len(ORDER), r["method"]))
@@ -96,11 +101,14 @@ def main() -> int:
     p.add_argument("--out", type=Path, help="output stem (default <common parent>/comparison): writes .md and .png")
     p.add_argument("--evals", action="store_true", help="also list evaluations made with tools/eval.py")
     p.add_argument("--run-name", help="in method folders, use the runs whose names match this pattern (default: the latest evaluated)")
+    p.add_argument("--against", metavar="METHOD",
+                   help="also tabulate every other method's overall success minus this method's (e.g. cp), per variant and "
+                        "seed set, with per-seed differences and a 95%% interval")
     args = p.parse_args()
     import os
 
     from bikc.files import atomic_write_text
-    from bikc.results import TABLE_NOTE, bar_chart, markdown_table, modes_table
+    from bikc.results import TABLE_NOTE, bar_chart, difference_table, markdown_table, modes_table
 
     rows = find_runs(args.paths, args.evals, args.run_name)
     by_task: dict[str, list[dict]] = {}
@@ -115,6 +123,10 @@ def main() -> int:
     for task, task_rows in by_task.items():
         task_rows = with_seed_means(task_rows)
         text += f"## {task}\n\n" + markdown_table(task_rows) + "\n"
+        if args.against:
+            diff = difference_table(task_rows, args.against)
+            text += (f"Overall success minus {args.against}'s:\n\n" + diff + "\n" if diff else
+                     f"(no runs of {args.against} to compare with on {task})\n\n")
         modes = modes_table(task_rows)
         if modes:  # a multi-modal task: the behaviour modes the rollouts took (the paper's Table III)
             text += "Behaviour modes (the first gripper to touch the object):\n\n" + modes + "\n"
