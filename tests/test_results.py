@@ -147,3 +147,36 @@ def test_compare_against_pairs_methods_and_variants(tmp_path):
                           "--against", "act", "--out", str(tmp_path / "cmp2")], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "(no runs of act to compare with on transfer_cube)" in out.stdout
+
+
+def test_eps_curve_keeps_the_seed_sets_apart(tmp_path):
+    """benchmarks/eps_curve.py plots the evaluations that differ from the run only in eps, on one seed set: the
+    tuning points never mix with the evaluation points, and another override keeps an evaluation off the curve."""
+    import yaml
+
+    run = tmp_path / "run"
+    base = {"eps": 0.06, "seed_set": "evaluation", "episodes": 10, "workers": 2, "videos": 0, "repredict": "never"}
+    (run / "evals").mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump({"method": "bikc_plus", "evaluate": base}))
+
+    def result(path: Path, hits: int, n: int = 10, **ev) -> None:
+        b = block([[True, True, i < hits] for i in range(n)])
+        path.mkdir(parents=True, exist_ok=True)
+        (path / "results.json").write_text(json.dumps({"task": "transfer_cube", "stages": STAGES, "aggregate": aggregate([b], STAGES),
+                                                       "evaluate": {**base, **ev}, "seed_set": ev.get("seed_set", "evaluation"),
+                                                       "sampling": {}}))
+
+    result(run, 6)
+    result(run / "evals" / "e1", 9, eps=0.1)
+    result(run / "evals" / "rep", 1, eps=0.2, repredict="chunk")  # not an eps-only change
+    result(run / "evals" / "t06", 5, n=20, eps=0.06, seed_set="tuning", episodes=20)
+    result(run / "evals" / "t1", 15, n=20, eps=0.1, seed_set="tuning", episodes=20)
+    script = REPO / "benchmarks" / "eps_curve.py"
+    out = subprocess.run([sys.executable, str(script), str(run)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "| 0.06 | 100 | 100 | 60 |" in out.stdout and "| 0.1 | 100 | 100 | 90 |" in out.stdout and "| 0.2 |" not in out.stdout
+    assert (run / "report" / "eps_curve.png").is_file()
+    out = subprocess.run([sys.executable, str(script), str(run), "--seed-set", "tuning"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "| 0.06 | 100 | 100 | 25 |" in out.stdout and "| 0.1 | 100 | 100 | 75 |" in out.stdout
+    assert (run / "report" / "eps_curve_tuning.png").is_file()
