@@ -53,6 +53,16 @@ def fake_run(root: Path, method: str, name: str, seed: int, transfers: int, n: i
     return run
 
 
+def fake_eval(run: Path, label: str, transfers: int, n: int = 10) -> None:
+    """A tools/eval.py evaluation of `run` labelled `label` (the run's results with other outcomes)."""
+    ev = run / "evals" / label.replace(", ", "_")
+    ev.mkdir(parents=True)
+    res = json.loads((run / "results.json").read_text())
+    b = block([[True, True, i < transfers] for i in range(n)])
+    res.update({"method": label, "aggregate": aggregate([b], STAGES), "blocks": [b]})
+    (ev / "results.json").write_text(json.dumps(res))
+
+
 def test_seed_mean_row(tmp_path):
     rows = [{"method": "cp", "results": json.loads(fake_run(tmp_path, "cp", f"s{s}", s, t).joinpath("results.json").read_text()),
              "seed": s} for s, t in ((0, 4), (1, 8))]
@@ -82,12 +92,7 @@ def test_compare_evals_get_a_mean_over_training_seeds_per_label(tmp_path):
     for seed, t, tv in ((0, 5, 2), (1, 7, 4), (2, 9, 9)):
         run = fake_run(tmp_path, "bikc_plus", f"sweep_s{seed}", seed, t)
         for label, hits in (("bikc_plus, variant", tv), ("bikc_plus, other", 10 - tv)):
-            ev = run / "evals" / label.replace(", ", "_")
-            ev.mkdir(parents=True)
-            res = json.loads((run / "results.json").read_text())
-            b = block([[True, True, i < hits] for i in range(10)])
-            res.update({"method": label, "aggregate": aggregate([b], STAGES), "blocks": [b]})
-            (ev / "results.json").write_text(json.dumps(res))
+            fake_eval(run, label, hits)
     out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), str(tmp_path / "transfer_cube" / "bikc_plus"),
                           "--run-name", "sweep_s*", "--evals", "--out", str(tmp_path / "cmp")], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
@@ -123,14 +128,8 @@ def test_compare_against_pairs_methods_and_variants(tmp_path):
         for method, hits, vhits in (("bikc_plus", bp, bv), ("cp", cp, cv)):
             run = fake_run(tmp_path, method, f"sweep_s{seed}", seed, hits)
             for label, n in ((f"{method}, variant", vhits), (f"{method}, only mine", 1)):
-                if method == "cp" and label.endswith("only mine"):
-                    continue
-                ev = run / "evals" / label.replace(", ", "_")
-                ev.mkdir(parents=True)
-                res = json.loads((run / "results.json").read_text())
-                b = block([[True, True, i < n] for i in range(10)])
-                res.update({"method": label, "aggregate": aggregate([b], STAGES), "blocks": [b]})
-                (ev / "results.json").write_text(json.dumps(res))
+                if not (method == "cp" and label.endswith("only mine")):
+                    fake_eval(run, label, n)
     root = tmp_path / "transfer_cube"
     out = subprocess.run([sys.executable, str(REPO / "tools" / "compare.py"), str(root / "bikc_plus"), str(root / "cp"),
                           "--run-name", "sweep_s*", "--evals", "--against", "cp", "--out", str(tmp_path / "cmp")],
