@@ -26,7 +26,8 @@ def main() -> int:
     args = p.parse_args()
     import yaml
 
-    base = yaml.safe_load((args.run / "config.yaml").read_text())["evaluate"]
+    config = yaml.safe_load((args.run / "config.yaml").read_text())
+    base = config["evaluate"]
     free = ("eps", "workers", "videos", "seed_set", "episodes")  # what may differ from the run's own evaluate section
     points: dict[float, dict] = {}
     own = args.run / "results.json"
@@ -66,7 +67,7 @@ def main() -> int:
     ax.set_xlabel("eps (reach threshold, rad)")
     ax.set_ylabel("cumulative success (%)")
     ax.set_ylim(0, 102)
-    method = yaml.safe_load((args.run / "config.yaml").read_text()).get("method", "")
+    method = config.get("method", "")
     n = points[eps[0]]["aggregate"]["rollouts"]
     where = "tuning seeds" if args.seed_set == "tuning" else "evaluation seeds"
     ax.set_title(f"{method} ({args.run.name}) on {points[eps[0]]['task']}: success against eps\n({n} rollouts a point, {where})",

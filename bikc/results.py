@@ -230,22 +230,17 @@ def difference_table(rows: Sequence[dict[str, Any]], against: str) -> str:
         ref = groups.get((against, variant, seed_set))
         if base == against or not ref:
             continue
-
-        def pooled(g: list[dict[str, Any]]) -> tuple[float, int, int]:
-            aggs = [r["results"]["aggregate"] for r in g]
-            succ = sum(int(a.get("successes", round(a["overall"]["mean"] * a["rollouts"]))) for a in aggs)
-            return float(np.mean([a["overall"]["mean"] for a in aggs])), succ, sum(a["rollouts"] for a in aggs)
-
-        (m1, s1, n1), (m2, s2, n2) = pooled(group), pooled(ref)
+        a, b = seed_mean(group, base)["results"]["aggregate"], seed_mean(ref, against)["results"]["aggregate"]
         by_seed = {r.get("seed"): r["results"]["aggregate"]["overall"]["mean"] for r in ref if r.get("seed") is not None}
-        paired = [(r["seed"], r["results"]["aggregate"]["overall"]["mean"] - by_seed[r["seed"]]) for r in group
-                  if r.get("seed") in by_seed]
-        seeds = [sd for sd, _ in paired]
-        per_seed = "/".join(f"{100 * d:+.1f}" for _, d in sorted(paired)) if len(set(seeds)) == len(seeds) and paired else "–"
-        spread = f"{100 * float(np.std([d for _, d in paired])):.1f}" if len(paired) > 1 and per_seed != "–" else "–"
-        lo, hi = difference_interval(s1, n1, s2, n2)
+        paired = sorted((r["seed"], r["results"]["aggregate"]["overall"]["mean"] - by_seed[r["seed"]]) for r in group
+                        if r.get("seed") in by_seed)
+        distinct = bool(paired) and len({sd for sd, _ in paired}) == len(paired)
+        per_seed = "/".join(f"{100 * d:+.1f}" for _, d in paired) if distinct else "–"
+        spread = f"{100 * float(np.std([d for _, d in paired])):.1f}" if distinct and len(paired) > 1 else "–"
+        lo, hi = difference_interval(a["successes"], a["rollouts"], b["successes"], b["rollouts"])
+        diff = a["overall"]["mean"] - b["overall"]["mean"]
         name = f"{base} − {against}{variant}" + (" [tuning seeds]" if seed_set == "tuning" else "")
-        lines.append(f"| {name} | {len(group)} / {len(ref)} | {per_seed} | {100 * (m1 - m2):+.1f} | {spread} | "
+        lines.append(f"| {name} | {len(group)} / {len(ref)} | {per_seed} | {100 * diff:+.1f} | {spread} | "
                      f"{100 * lo:+.1f} to {100 * hi:+.1f} |")
     if not lines:
         return ""

@@ -77,12 +77,12 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
             candidates = sorted(done, key=lambda p: (p / "results.json").stat().st_mtime, reverse=True)[:1]
         for run in candidates:
             res = read_results(run)
+            base = (res or {}).get("method", run.parent.name)  # an evaluation's label starts with its run's method
             if res is not None:
                 stamps = read_stamps(run)
                 wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0 if stamps else None
-                rows.append({"method": res.get("method", run.parent.name), "results": res, "wall_minutes": wall, "run": run,
-                             "seed": run_seed(run, res), "base": res.get("method", run.parent.name)})
-            base = (res or {}).get("method", run.parent.name)  # an evaluation's label starts with its run's method
+                rows.append({"method": base, "results": res, "wall_minutes": wall, "run": run,
+                             "seed": run_seed(run, res), "base": base})
             if with_evals and (run / "evals").is_dir():
                 for ev in sorted((run / "evals").iterdir()):
                     res = read_results(ev)
