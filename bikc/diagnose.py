@@ -224,8 +224,11 @@ def _median(values: Sequence[float]) -> float | None:
     return float(np.median(vals)) if vals else None
 
 
+SLIDE_AFTER = 75  # steps after a lift at which ``_holds`` measures how far the object slid in the fingers
+
+
 def _holds(state: np.ndarray, fingers: np.ndarray, objects: Sequence[str], lift_m: float, window: int,
-           later: int = 75) -> dict[str, Any]:
+           later: int = SLIDE_AFTER) -> dict[str, Any]:
     """For each object lifted ``lift_m`` above where it began: the gripper that lifted it (the nearer one
     over the first ``window`` steps of the lift), the step the lift began and how far the object's centre
     hung below that gripper's finger links then (mm, median over those steps). Where the trace runs long
@@ -321,6 +324,11 @@ def _rollout_row(e: dict[str, Any], lift_m: float, fall_m: float, window: int) -
         before = step[max(0, onset - 1 - window) : max(0, onset - 1)]
         falls.append({"object": d["object"], "landed_at": int(d["t"]), "fall_onset": onset,
                       "action_step_before": float(before.mean()) if before.size else None})
+        held = holds.get(d["object"])
+        if held is not None and "slid_mm" in held and onset < held["lifted_at"] + SLIDE_AFTER + window:
+            # it fell out of the fingers before the slide's window ended: that drop is not a slide
+            del held["slid_mm"]
+            held["fell_at"] = onset
     row["falls"] = falls
     return row
 
@@ -334,7 +342,8 @@ def rollout_diagnostics(episodes: Sequence[dict[str, Any]], stages: Sequence[str
     Per rollout: the executed arm actions' change per step (rad, mean over the 12 arm joints), split into
     the steps where the policy started a new chunk and those inside one; for each object lifted (``lift_m``
     above its start), which gripper holds it and how far below that gripper's finger links it hangs over the
-    first ``window`` steps of the lift; for each drop, the step the fall began (``fall_m`` below the object's
+    first ``window`` steps of the lift and how far it slid down them later (``slid_mm``, left out for an object
+    that fell before that measure's window ended: ``fell_at`` instead); for each drop, the step the fall began (``fall_m`` below the object's
     highest point) and the action change over the ``window`` steps before it. Summaries compare successes
     with failures: a rougher stretch before the falls, or objects held lower in failures, point at the cause.
     With ``demonstrations`` (``demonstration_holds``), the holds are also set against the demonstrations' own

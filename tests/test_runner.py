@@ -180,6 +180,7 @@ def test_traced_rollouts_record_each_step_and_say_where_objects_hang_and_fall():
 def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_banded_against_them():
     from bikc.data.record import record_episode
     from bikc.diagnose import (
+        SLIDE_AFTER,
         _holds,
         demonstration_hold_details,
         demonstration_holds,
@@ -229,6 +230,21 @@ def test_the_demonstrations_holds_are_measured_as_the_rollouts_and_the_rollouts_
     assert h["gripper"] == "right" and h["lifted_at"] == 10 and h["below_fingers_mm"] == pytest.approx(60.0)
     assert h["slid_mm"] == pytest.approx(5.0)
     assert "slid_mm" not in _holds(state[:80], fingers[:80], ["box"], 0.03, 25, later=50)["box"]  # too short to tell
+    # an object that falls out of the fingers before the slide's window ends has no slide, only where it fell
+    n = 10 + SLIDE_AFTER + 25 + 20
+    z = np.r_[np.zeros(10), np.full(50, 0.1), np.linspace(0.1, 0.0, 10), np.zeros(n - 70)]
+    state = np.zeros((n, 7))
+    state[:, 2] = z
+    fingers = np.zeros((n, 2, 3))
+    fingers[:, 1, 2] = np.r_[np.full(10, 0.06), np.full(n - 10, 0.16)]
+    fingers[:, 0, 2] = 5.0
+    fell = {"seed": 0, "success": False, "reached": [True, True, False], "trace_objects": ["box"],
+            "trace": {"action": np.zeros((n, 14)), "object_state": state, "fingers": fingers},
+            "drops": [{"object": "box", "t": 70}]}
+    assert "slid_mm" in _holds(state, fingers, ["box"], 0.03, 25)["box"]  # measured on the height alone, the fall
+    row = rollout_diagnostics([fell], ["grasp", "lift", "transfer"])["per_rollout"][0]
+    assert row["falls"][0]["fall_onset"] == 62 and row["holds"]["box"]["fell_at"] == 62  # 2 cm below its top
+    assert "slid_mm" not in row["holds"]["box"] and row["holds"]["box"]["below_fingers_mm"] == pytest.approx(60.0)
     banded = rolled["holds_against_demonstrations"]["box"]
     assert banded["demonstrations"] == 1 and sum(banded[b]["successes"] for b in ("closer", "within", "farther")) == 1
     # banding: the demonstrations' 10-90% range, rollouts closer, within, farther (one without a lift is left out)
