@@ -243,7 +243,7 @@ class EvaluateSection:
     ema: bool = True  # evaluate the EMA weights (what validation used)
     device: str = "auto"  # auto: cuda when there is one
     eps: float = 0.06  # keypose reached: per-arm L2 over 7 joint values (paper: 0.06 in sim)
-    mode_threshold: float = 0.5  # P(m = 1) above which a predicted keypose is in coordination mode
+    mode_threshold: float = 0.5  # P(m = 1) above which a predicted keypose is in coordination mode (0: every one, 1: none)
     # Algorithm 1's reach test. Paper's text: on the action a_t, one L2 over both arms in coordination
     # mode ("action", "joint"); the authors' code: on the observed joint state, per arm ("qpos", "per_arm").
     reach_on: Literal["qpos", "action"] = "qpos"
@@ -276,8 +276,9 @@ class EvaluateSection:
             raise ValueError(f"evaluate.video_resolution must be [height, width], both >= 8, got {list(self.video_resolution)}")
         if self.eps <= 0:
             raise ValueError(f"evaluate.eps must be > 0, got {self.eps}")
-        if not 0.0 < self.mode_threshold < 1.0:
-            raise ValueError(f"evaluate.mode_threshold must lie in (0, 1), got {self.mode_threshold}")
+        if not 0.0 <= self.mode_threshold <= 1.0:
+            raise ValueError(f"evaluate.mode_threshold must lie in [0, 1] (0: every keypose in coordination mode, "
+                             f"1: none), got {self.mode_threshold}")
         if self.chunk_smoothing < 1 or self.chunk_smoothing % 2 == 0:
             raise ValueError(f"evaluate.chunk_smoothing must be an odd number of steps >= 1 (1: none), got {self.chunk_smoothing}")
 

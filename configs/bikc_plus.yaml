@@ -86,6 +86,6 @@ evaluate:              # closed loop on evaluation seeds (disjoint from the demo
   batch_size: 1        # envs per worker stepped together (1: latency as one robot sees it)
   checkpoint: last
   eps: 0.06            # keypose reached: per-arm L2 over 7 joint values (paper: 0.06 in sim)
-  mode_threshold: 0.5
+  mode_threshold: 0.5    # P(m = 1) above which a keypose is in coordination mode; 0: every one, 1: none
   execution: chunk        # execute n_action_steps of each generated chunk
   videos: 2

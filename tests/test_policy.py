@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from bikc.config import EvaluateSection
 from bikc.policy import ChunkPolicy, HierarchicalPolicy, TemporalEnsemblePolicy, keypose_reached
 from bikc.policy.base import smoothing_matrix
 from bikc.policy.ensemble import GeneratorEnsemble
@@ -206,6 +207,21 @@ def test_switching_out_of_coordination_takes_either_arm():
     q[0, 7:] = 1.0  # the right arm alone reaches keypose 1
     pol.act(obs(q, 1))
     assert pred.calls == [1, 1]
+
+
+@pytest.mark.parametrize("threshold, modes, switches", [(0.0, [0, 0, 0, 0], False), (1.0, [1, 1, 1, 1], True),
+                                                        (0.5, [0, 0, 0, 0], True), (0.5, [1, 1, 1, 1], False)])
+def test_mode_threshold_0_puts_every_keypose_in_coordination_and_1_none(threshold, modes, switches):
+    # the scripted predictor says P(m = 1) = 0 or 1 exactly: only the ends of [0, 1] override it
+    pol, pred, gen = hierarchical(modes, n=1, mode_threshold=threshold)
+    pol.act(obs(np.zeros((1, 14)), 0))
+    q = np.zeros((1, 14))
+    q[0, 7:] = 1.0  # the right arm alone reaches keypose 1: a switch only outside coordination mode
+    pol.act(obs(q, 1))
+    assert pred.calls == ([1, 1] if switches else [1])
+    assert pol.episode_info(0)["coordination_keyposes"] == (0 if switches else 1)
+    with pytest.raises(ValueError, match=r"mode_threshold must lie in \[0, 1\]"):
+        EvaluateSection(mode_threshold=1.5)
 
 
 def test_batch_keeps_separate_state_and_only_switched_rows_are_predicted():

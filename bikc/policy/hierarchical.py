@@ -114,12 +114,17 @@ class HierarchicalPolicy(PolicyBase):
         self._start_log(n)
 
     # -- the two networks ---------------------------------------------------------------------------
+    def _coordination(self, p: np.ndarray) -> np.ndarray:
+        """Which keyposes are in coordination mode, from the predictor's P(m = 1): above ``mode_threshold``;
+        a threshold of 0 puts every keypose in it (a probability that underflowed to 0 as well), 1 none."""
+        return np.ones(p.shape, dtype=bool) if self.mode_threshold == 0.0 else p > self.mode_threshold
+
     def _predict_keyposes(self, rows: np.ndarray, t: np.ndarray, redraw: bool = False) -> None:
         batch = self.history.batch(rows, self.in_pred, self.device)
         batch["keypose_cur"] = torch.as_tensor(self.k_cur[rows], device=self.device)
         k, p = self._timed(rows, self.predictor.predict, batch, generator=self.rng)
         self.k_nxt[rows] = k.cpu().numpy()
-        self.m_nxt[rows] = p.cpu().numpy() > self.mode_threshold
+        self.m_nxt[rows] = self._coordination(p.cpu().numpy())
         for i, pi in zip(rows, p.cpu().numpy(), strict=True):
             event = {"t": int(t[i]), "keypose": self.k_nxt[i].tolist(), "p_coordination": float(pi)}
             if redraw:  # the same sub-stage's keypose drawn again: it replaces the last one
@@ -189,5 +194,5 @@ class HierarchicalPolicy(PolicyBase):
     def episode_info(self, i: int) -> dict[str, Any]:
         ev = self.events[i]
         return {"keyposes_predicted": len(ev), "keyposes_reached": sum("reached_at" in e for e in ev),
-                "coordination_keyposes": sum(e["p_coordination"] > self.mode_threshold for e in ev),
+                "coordination_keyposes": int(self._coordination(np.array([e["p_coordination"] for e in ev])).sum()),
                 "keypose_redraws": sum(e.get("redraws", 0) for e in ev), "events": ev}

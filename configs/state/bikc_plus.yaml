@@ -123,7 +123,7 @@ evaluate:
   batch_size: 1
   checkpoint: last
   eps: 0.06            # paper: 0.06 in simulation
-  mode_threshold: 0.5
+  mode_threshold: 0.5    # P(m = 1) above which a keypose is in coordination mode; 0: every one, 1: none
   execution: chunk
   videos: 2            # rendered only for the videos (state policies never render)
   video_resolution: [240, 320]
