@@ -25,7 +25,7 @@ import torch
 from bikc.data.datamodule import DataSpec, EpisodeSamples, sub_stage_fields, substage_index
 from bikc.data.shards import Episode
 from bikc.policy.base import ModelInputs
-from bikc.reach import keypose_reached
+from bikc.reach import coordination_from_probability, keypose_reached
 from bikc.robot import ARM, ARM_JOINT_IDX
 
 
@@ -118,7 +118,7 @@ def keypose_diagnostics(predictor, episodes: Sequence[Episode], labels: dict, fo
             row["deterministic"] = _keypose_errors(det_a[m], target_a[m], modes_a[m], eps)
         out["by_keypose"][str(i)] = row
     p = np.concatenate(probs)
-    out["mode_accuracy"] = float(((p > mode_threshold) == modes_a).mean())
+    out["mode_accuracy"] = float((coordination_from_probability(p, mode_threshold) == modes_a).mean())
     return out
 
 

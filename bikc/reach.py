@@ -21,6 +21,14 @@ def arm_distances(qpos: np.ndarray, keypose: np.ndarray, joints: str = "all") ->
             np.linalg.norm(qpos[:, ARM:ARM + n] - keypose[:, ARM:ARM + n], axis=1))
 
 
+def coordination_from_probability(p: np.ndarray, threshold: float) -> np.ndarray:
+    """Which keyposes are in coordination mode from the predictor's P(m = 1): above ``threshold``; a
+    threshold of 0 puts every keypose in it (a probability that underflowed to 0 as well), 1 none. The one
+    rule the controller acts on and diagnostics score."""
+    p = np.asarray(p)
+    return np.ones(p.shape, dtype=bool) if threshold == 0.0 else p > threshold
+
+
 def keypose_reached(qpos: np.ndarray, keypose: np.ndarray, coordination: np.ndarray, eps: float,
                     coordination_norm: str = "per_arm", joints: str = "all") -> np.ndarray:
     """(B,) bool: Algorithm 1's Phi_1 (coordination: both arms within eps, or the L2 over both arms below

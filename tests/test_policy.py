@@ -96,6 +96,17 @@ def test_reached_needs_both_arms_in_coordination_and_either_arm_otherwise():
     assert keypose_reached(q[2:3], k[:1], np.ones(1, bool), eps=0.06).tolist() == [False]
 
 
+def test_coordination_rule_is_one_for_the_controller_and_the_diagnostic():
+    from bikc.reach import coordination_from_probability
+    p = np.array([0.0, 0.2, 0.5, 0.9, 1.0])
+    assert coordination_from_probability(p, 0.5).tolist() == [False, False, False, True, True]
+    assert coordination_from_probability(p, 0.0).all()  # 0 puts every keypose in coordination, p == 0 too
+    assert not coordination_from_probability(p, 1.0).any()
+    for threshold in (0.0, 0.5, 1.0):
+        pol, _, _ = hierarchical([0, 1], 2, mode_threshold=threshold)
+        assert pol._coordination(p).tolist() == coordination_from_probability(p, threshold).tolist()
+
+
 def test_reach_joints_arm_leaves_the_grippers_out():
     k = np.zeros((1, 14))
     q = np.zeros((1, 14))

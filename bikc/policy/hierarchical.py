@@ -48,7 +48,7 @@ from bikc.policy.base import (
     smooth_chunks,
     smoothing_matrix,
 )
-from bikc.reach import arm_distances, keypose_reached, reached_from_distances  # noqa: F401  - keypose_reached re-exported
+from bikc.reach import arm_distances, coordination_from_probability, keypose_reached, reached_from_distances  # noqa: F401  - keypose_reached re-exported
 from bikc.robot import ARM, JOINTS  # noqa: F401  - ARM re-exported
 
 _EV = EvaluateSection  # the defaults below are the evaluate section's (one place)
@@ -117,7 +117,7 @@ class HierarchicalPolicy(PolicyBase):
     def _coordination(self, p: np.ndarray) -> np.ndarray:
         """Which keyposes are in coordination mode, from the predictor's P(m = 1): above ``mode_threshold``;
         a threshold of 0 puts every keypose in it (a probability that underflowed to 0 as well), 1 none."""
-        return np.ones(p.shape, dtype=bool) if self.mode_threshold == 0.0 else p > self.mode_threshold
+        return coordination_from_probability(p, self.mode_threshold)
 
     def _predict_keyposes(self, rows: np.ndarray, t: np.ndarray, redraw: bool = False) -> None:
         batch = self.history.batch(rows, self.in_pred, self.device)
