@@ -110,6 +110,18 @@ class KeyposePredictorSection:
             raise ValueError(f"keypose_predictor.max_steps must be >= 1 (or null), got {self.max_steps}")
 
 
+def _check_steps(name: str, value: int | str | None, nullable: bool) -> None:
+    """A training budget: a number of steps >= 1, 'task' (the task's choice) or, where ``nullable``, null."""
+    if value is None and nullable:
+        return
+    if isinstance(value, str):
+        if value != "task":
+            raise ValueError(f"{name} is a number of steps (>= 1) or 'task' (the task's choice), got {value!r}")
+        return
+    if value is None or value < 1:
+        raise ValueError(f"{name} must be >= 1{' (or null)' if nullable else ''}, got {value}")
+
+
 @dataclass
 class TrajectorySection:
     """Low-level trajectory generator pi_theta(a_t | o_t, k_{j+1}) (paper Sec. IV-D)."""
@@ -123,7 +135,10 @@ class TrajectorySection:
     encoder: dict[str, Any] = _node("resnet18")
     network: dict[str, Any] = _node("unet1d")
     head: dict[str, Any] = _node("consistency")
-    max_steps: int | None = None  # training steps of this level (null: train.max_steps)
+    # training steps of this level (null: train.max_steps). "task": the task's own budget for the state
+    # configs (its class attribute ``generator_max_steps``: 30000 on Insertion, 20000 elsewhere), resolved
+    # when the run config is validated (the saved config.yaml holds the number).
+    max_steps: int | str | None = None
     # Where a training sample's target keypose changes. null: at the labelled keypose steps (the paper).
     # A number eps: at the step where Algorithm 1's reach test (observed joints, per arm) with that eps
     # would switch on the demonstration itself, so the generator is trained on the (state, next keypose)
@@ -154,8 +169,7 @@ class TrajectorySection:
                              f"(the task's choice), got {self.clock_steps!r}")
         if not isinstance(self.clock_steps, str) and self.clock_steps < 0:
             raise ValueError(f"trajectory.clock_steps must be >= 0 (0: no sub-stage clock), got {self.clock_steps}")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ValueError(f"trajectory.max_steps must be >= 1 (or null), got {self.max_steps}")
+        _check_steps("trajectory.max_steps", self.max_steps, nullable=True)
         if self.switch_eps is not None and not self.switch_eps > 0:
             raise ValueError(f"trajectory.switch_eps must be > 0 (or null: the labelled keypose steps), got {self.switch_eps}")
         if not 1 <= self.n_action_steps <= self.horizon:
@@ -176,7 +190,7 @@ class TrainSection:
     lr: float = 1e-4
     weight_decay: float = 1e-6
     warmup_steps: int = 500
-    max_steps: int = 100_000
+    max_steps: int | str = 100_000  # "task": the task's generator budget, as trajectory.max_steps: task
     grad_clip: float | None = 1.0
     val_every_steps: int | None = None  # default: once an epoch
     val_episodes: int = 5  # held-out episodes (by episode, never by step)
@@ -203,8 +217,9 @@ class TrainSection:
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
             raise ValueError(f"train.precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
-        if self.batch_size < 1 or self.max_steps < 1 or not self.lr > 0:
-            raise ValueError("train.batch_size and train.max_steps must be >= 1 and train.lr > 0")
+        _check_steps("train.max_steps", self.max_steps, nullable=False)
+        if self.batch_size < 1 or not self.lr > 0:
+            raise ValueError("train.batch_size must be >= 1 and train.lr > 0")
         checks = [
             (self.warmup_steps >= 0, f"train.warmup_steps must be >= 0, got {self.warmup_steps}"),
             (self.val_every_steps is None or self.val_every_steps >= 1,
@@ -499,6 +514,9 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
             resolved["data"]["dart"] = float(task_default(resolved["task"].get("name"), "dart", 0.0))
         if (resolved.get("trajectory") or {}).get("clock_steps") == "task":  # the same for the sub-stage clock
             resolved["trajectory"]["clock_steps"] = int(task_default(resolved["task"].get("name"), "generator_clock_steps", 0))
+        for level in ("trajectory", "train"):  # the generator's budget: max_steps: task -> the task's, saved resolved
+            if (resolved.get(level) or {}).get("max_steps") == "task":
+                resolved[level]["max_steps"] = int(task_default(resolved["task"].get("name"), "generator_max_steps", 20000))
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)

@@ -241,7 +241,11 @@ def member_checkpoints(run_dir: Path, members: int, which: str) -> list[Path]:
 
 def level_max_steps(cfg: DictConfig, level: str) -> int:
     """How many steps a level trains: its own max_steps, else train.max_steps."""
-    return section(cfg, level).max_steps or section(cfg, "train").max_steps
+    steps = section(cfg, level).max_steps or section(cfg, "train").max_steps
+    if isinstance(steps, str):  # "task" outside a loaded run config (load_config resolves it to the task's number)
+        raise ConfigError(f"{level}.max_steps is {steps!r}: 'task' is resolved to a number when a run config loads "
+                          f"(bikc.config.load_config); give a number of steps")
+    return int(steps)
 
 
 def _fit(ctx: RunContext, level: str, member: int = 0) -> None:

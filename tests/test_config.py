@@ -189,6 +189,31 @@ def test_the_sub_stage_clock_is_each_tasks_choice_for_bikc_plus_only(tmp_path):
                              "head": {"name": "consistency"}}, {}, {})
 
 
+def test_the_generator_budget_is_each_tasks_choice_for_bikc_plus_and_cp(tmp_path):
+    """trajectory.max_steps: task (BiKC+) and train.max_steps: task (CP, one level) resolve to the task's
+    generator budget: 30000 steps on Insertion, 20000 on Transfer (whose runs keep their keys); the baselines
+    that are not measured at 30000 pin their own; the number is saved."""
+    from bikc.pipeline import level_max_steps, stage_key
+
+    state, cp = REPO / "configs/state/bikc_plus.yaml", REPO / "configs/state/cp.yaml"
+    for path, overrides in ((state, ["trajectory.max_steps=20000"]), (cp, ["train.max_steps=20000"])):
+        transfer, insertion = load_config(path), load_config(path, ["task=insertion"])
+        assert level_max_steps(transfer, "trajectory") == 20000 and level_max_steps(insertion, "trajectory") == 30000
+        assert stage_key(transfer, "fit_trajectory") == stage_key(load_config(path, overrides), "fit_trajectory")
+        explicit = load_config(path, ["task=insertion", overrides[0].replace("20000", "30000")])
+        assert stage_key(insertion, "fit_trajectory") == stage_key(explicit, "fit_trajectory")
+        assert load_config(save_config(insertion, tmp_path / path.stem)).items() == insertion.items()
+    assert level_max_steps(load_config(state, ["task=insertion"]), "keypose_predictor") == 20000  # the predictor keeps its own
+    for method in ("dp", "bikc"):
+        assert level_max_steps(load_config(REPO / f"configs/state/{method}.yaml", ["task=insertion"]), "trajectory") == 20000, method
+    with pytest.raises(ConfigError, match="train.max_steps is a number of steps .* got 'long'"):
+        load_config(cp, ["train.max_steps=long"])
+    with pytest.raises(ConfigError, match="trajectory.max_steps must be >= 1 \\(or null\\), got 0"):
+        load_config(state, ["trajectory.max_steps=0"])
+    with pytest.raises(ConfigError, match="'task' is resolved to a number when a run config loads"):
+        level_max_steps(OmegaConf.create({"trajectory": {"max_steps": "task"}, "train": {"max_steps": 6000}}), "trajectory")
+
+
 def test_bad_files(tmp_path):
     with pytest.raises(ConfigError, match="config file not found"):
         load_config(tmp_path / "nope.yaml")

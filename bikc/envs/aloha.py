@@ -182,6 +182,9 @@ class AlohaTask:
     dart: float = 0.0
     # trajectory.clock_steps: task resolves to this (0: no sub-stage clock for the trajectory generator)
     generator_clock_steps: int = 0
+    # trajectory.max_steps: task (train.max_steps: task for a flat policy) resolves to this: the state configs'
+    # training steps of the trajectory generator
+    generator_max_steps: int = 20000
     # the revisions of the scripted expert (task.expert_revision picks one; default_expert_revision, or the
     # last, is the default); a task with more than one takes ``revision=`` in expert_plan; a recording of a
     # revision > 1 names it in its expert version (``-<expert_revision_name><revision>``)

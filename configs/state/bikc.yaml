@@ -13,3 +13,4 @@ keypose_predictor:
 trajectory:
   network: {hidden_dims: [512, 512, 512]}
   clock_steps: 0         # BiKC+'s sub-stage clock on Insertion is not measured for BiKC
+  max_steps: 20000       # on every task: BiKC+'s 30000 steps on Insertion are not measured for BiKC

@@ -3,7 +3,7 @@
 # differences from the paper's image settings, each measured (README, "Results on this machine"): joint
 # state + object poses instead of the top camera (no rendering at all), MLP networks with a noise-level
 # input gain (the paper: a 1-D UNet, 16x slower to train here), a fixed N = 11 consistency
-# discretization, a minimum gap between bimanual keyposes, and 20000 training steps (paper: 100k).
+# discretization, a minimum gap between bimanual keyposes, and 20000-30000 training steps (paper: 100k).
 # Switch the task with task=insertion.
 method: bikc_plus
 seed: 0
@@ -77,7 +77,10 @@ trajectory:
   n_action_steps: 8
   obs_horizon: 2
   use_object_state: true
-  max_steps: 20000
+  # task: the task's budget, 20000 steps on Transfer, 30000 on Insertion (more than the 20000 there before;
+  # tuning seeds, 300 rollouts a training seed: BiKC+ 85.2 -> 91.7, CP, its generator trained the same
+  # steps, 71.9 -> (seed 2 pending); 23-28 minutes here). 20000 on Transfer: 40000 transferred less there (77.3 vs 80.7, seed 0).
+  max_steps: task
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
   # input_gain and 20000 steps: the generator tracks the predicted keyposes closely enough for eps = 0.06
   # (the grasp keypose reached in 99 of 100 tuning rollouts, 54 with the plain MLP at 6000 steps).

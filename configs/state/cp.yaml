@@ -16,4 +16,4 @@ trajectory:
   max_steps: null        # train.max_steps: CP has one level
   clock_steps: 0         # not BiKC+'s sub-stage clock (a flat policy's would be the episode clock; measured as a variant)
 train:
-  max_steps: 20000       # BiKC+'s generator budget (the earlier recipe: 6000)
+  max_steps: task        # BiKC+'s generator budget: 20000 on Transfer, 30000 on Insertion (the earlier recipe: 6000)
