@@ -79,7 +79,8 @@ trajectory:
   use_object_state: true
   # task: the task's budget, 20000 steps on Transfer, 30000 on Insertion (more than the 20000 there before;
   # tuning seeds, 300 rollouts a training seed: BiKC+ 85.2 -> 91.7, CP, its generator trained the same
-  # steps, 71.9 -> 76.9; 23-28 minutes here). 20000 on Transfer: 40000 transferred less there (77.3 vs 80.7, seed 0).
+  # steps, 71.9 -> 76.9; 13-28 minutes here; evaluation seeds, once: BiKC+ 87.3 -> 92.7, CP 78.7 -> 87.3).
+  # 20000 on Transfer: 40000 transferred less there (77.3 vs 80.7, seed 0).
   max_steps: task
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
   # input_gain and 20000 steps: the generator tracks the predicted keyposes closely enough for eps = 0.06
