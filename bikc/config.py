@@ -495,6 +495,16 @@ def validate_component(registry: Registry, node: Any, where: str) -> dict[str, A
     return {"name": entry.name, **dataclasses.asdict(cfg)}
 
 
+# Settings a config may set to "task" (the task's own choice): section, key, the task class's attribute and
+# the value for a task that names none (its type is the resolved value's).
+TASK_CHOICES: tuple[tuple[str, str, str, Any], ...] = (
+    ("data", "dart", "dart", 0.0),  # the std of the DART-style offset
+    ("trajectory", "clock_steps", "generator_clock_steps", 0),  # the generator's sub-stage clock
+    ("trajectory", "max_steps", "generator_max_steps", 20000),  # the generator's training budget ...
+    ("train", "max_steps", "generator_max_steps", 20000),  # ... for a flat policy, whose one level it is
+)
+
+
 def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     """Validate a whole config (after overrides); return it resolved, with defaults filled in."""
     from bikc.plugins import load_builtins
@@ -510,13 +520,10 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
         resolved = dataclasses.asdict(top)
         if resolved.get("keyposes") is not None:  # bimanual_merge: task -> the task's choice, saved resolved
             resolved["keyposes"] = resolve_task_choice(resolved["keyposes"], resolved["task"].get("name"))
-        if resolved["data"].get("dart") == "task":  # data.dart: task -> the task's std, saved resolved
-            resolved["data"]["dart"] = float(task_default(resolved["task"].get("name"), "dart", 0.0))
-        if (resolved.get("trajectory") or {}).get("clock_steps") == "task":  # the same for the sub-stage clock
-            resolved["trajectory"]["clock_steps"] = int(task_default(resolved["task"].get("name"), "generator_clock_steps", 0))
-        for level in ("trajectory", "train"):  # the generator's budget: max_steps: task -> the task's, saved resolved
-            if (resolved.get(level) or {}).get("max_steps") == "task":
-                resolved[level]["max_steps"] = int(task_default(resolved["task"].get("name"), "generator_max_steps", 20000))
+        for name, key, attribute, default in TASK_CHOICES:  # <key>: task -> the task's number, saved resolved
+            node = resolved.get(name) or {}
+            if node.get(key) == "task":
+                node[key] = type(default)(task_default(resolved["task"].get("name"), attribute, default))
         for path, registry in COMPONENTS:
             if _is_null_section(resolved, path):
                 continue  # the whole section is null (flat policies have no keypose predictor)

@@ -154,7 +154,7 @@ class Insertion(AlohaTask):
     generator_clock_steps = 200
     # trajectory.max_steps: task (the state configs, BiKC+'s and CP's generators): 30000 steps instead of 20000.
     # Tuning seeds, 300 rollouts a training seed: BiKC+ 87.7 / 81.7 / 86.3 -> 92.0 / 89.7 / 93.3, CP 73.7 / 68.0 /
-    # 74.0 -> 76.3 / 76.7 / 77.7 (README, "How the state configs' recipe was chosen"); 23-28 minutes here
+    # 74.0 -> 76.3 / 76.7 / 77.7 (README, "How the state configs' recipe was chosen"); 13-28 minutes here
     generator_max_steps = 30000
     PEG_Z = 0.01
     SOCKET_Z = 0.022

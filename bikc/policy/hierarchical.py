@@ -115,8 +115,7 @@ class HierarchicalPolicy(PolicyBase):
 
     # -- the two networks ---------------------------------------------------------------------------
     def _coordination(self, p: np.ndarray) -> np.ndarray:
-        """Which keyposes are in coordination mode, from the predictor's P(m = 1): above ``mode_threshold``;
-        a threshold of 0 puts every keypose in it (a probability that underflowed to 0 as well), 1 none."""
+        """Which keyposes are in coordination mode, from the predictor's P(m = 1) (``coordination_from_probability``)."""
         return coordination_from_probability(p, self.mode_threshold)
 
     def _predict_keyposes(self, rows: np.ndarray, t: np.ndarray, redraw: bool = False) -> None:
