@@ -53,6 +53,33 @@ def difference_interval(s1: int, n1: int, s2: int, n2: int, z: float = 1.959964)
     return (d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2), d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
 
 
+def paired_difference_interval(runs: Sequence[dict[str, Any]], refs: Sequence[dict[str, Any]], level: float = 0.95,
+                               draws: int = 10000, seed: int = 0) -> tuple[float, float] | None:
+    """A ``level`` interval for (mean success of ``runs``) - (mean success of ``refs``), paired by environment seed.
+
+    Each argument holds results.json dictionaries. When every run of both methods rolled out the same environment
+    seeds (as the training seeds of a sweep do: each evaluates the same initial scenes), the difference is the mean
+    over those seeds of d_k = (share of ``runs`` that succeeded from seed k) - (share of ``refs`` that did), and its
+    interval is the percentile bootstrap over the seeds (``draws`` resamples, a fixed generator: the same table every
+    time). Unlike Newcombe's interval over pooled rollouts, it holds that the rollouts from one scene are not
+    independent, across training seeds and across methods. None when the runs do not share one set of seeds."""
+    def outcomes(res: dict[str, Any]) -> dict[int, bool] | None:
+        eps = res.get("episodes") or []
+        out = {int(e["seed"]): bool(e["success"]) for e in eps if "seed" in e and "success" in e}
+        return out if out and len(out) == len(eps) else None
+
+    tables = [outcomes(r) for r in (*runs, *refs)]
+    if not runs or not refs or any(t is None for t in tables) or len({frozenset(t) for t in tables}) != 1:
+        return None
+    seeds = sorted(tables[0])
+    hits = np.array([[t[k] for k in seeds] for t in tables], dtype=float)
+    d = hits[:len(runs)].mean(axis=0) - hits[len(runs):].mean(axis=0)
+    picks = np.random.default_rng(seed).integers(0, len(d), size=(draws, len(d)))
+    means = d[picks].mean(axis=1)
+    tail = 100 * (1 - level) / 2
+    return float(np.percentile(means, tail)), float(np.percentile(means, 100 - tail))
+
+
 # the per-block figures that aggregate and seed_mean take the mean and std of
 SUMMARY_FIGURES = ("overall", "latency_ms", "latency_p50_ms", "duration_s", "sim_seconds", "action_step_rad", "drop_rate")
 
@@ -217,7 +244,8 @@ def difference_table(rows: Sequence[dict[str, Any]], against: str) -> str:
     are skipped: the runs themselves are paired. The difference is that of the means over training seeds;
     per-seed differences are given where both methods have the seed, with their std; the interval is
     Newcombe's 95% interval over the pooled rollouts (it holds the rollouts' sampling error, not the
-    spread between training seeds)."""
+    spread between training seeds), and, where every run rolled out the same environment seeds, the bootstrap
+    interval paired by environment seed (``paired_difference_interval``)."""
     groups: dict[tuple[str, str, str | None], list[dict[str, Any]]] = {}
     for r in rows:
         base = r.get("base")
@@ -239,13 +267,15 @@ def difference_table(rows: Sequence[dict[str, Any]], against: str) -> str:
         spread = f"{100 * float(np.std([d for _, d in paired])):.1f}" if distinct and len(paired) > 1 else "–"
         lo, hi = difference_interval(a["successes"], a["rollouts"], b["successes"], b["rollouts"])
         diff = a["overall"]["mean"] - b["overall"]["mean"]
+        by_scene = paired_difference_interval([r["results"] for r in group], [r["results"] for r in ref])
+        scene = "–" if by_scene is None else f"{100 * by_scene[0]:+.1f} to {100 * by_scene[1]:+.1f}"
         name = f"{base} − {against}{variant}" + (" [tuning seeds]" if seed_set == "tuning" else "")
         lines.append(f"| {name} | {len(group)} / {len(ref)} | {per_seed} | {100 * diff:+.1f} | {spread} | "
-                     f"{100 * lo:+.1f} to {100 * hi:+.1f} |")
+                     f"{100 * lo:+.1f} to {100 * hi:+.1f} | {scene} |")
     if not lines:
         return ""
-    head = ("| difference | runs | per training seed (points) | mean (points) | std over seeds | 95% interval (rollouts) |\n"
-            "|---|---|---|---|---|---|\n")
+    head = ("| difference | runs | per training seed (points) | mean (points) | std over seeds | 95% interval (rollouts) "
+            "| 95% interval (paired by environment seed) |\n|---|---|---|---|---|---|---|\n")
     return head + "\n".join(lines) + "\n"
 
 

@@ -11,7 +11,14 @@ from pathlib import Path
 import pytest
 
 from bikc.envs.metrics import EpisodeStages, summarize
-from bikc.results import aggregate, difference_interval, markdown_table, seed_mean, wilson_interval
+from bikc.results import (
+    aggregate,
+    difference_interval,
+    markdown_table,
+    paired_difference_interval,
+    seed_mean,
+    wilson_interval,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ["grasp", "lift", "transfer"]
@@ -121,6 +128,31 @@ def test_difference_interval_known_values():
     assert 0.0 < lo < hi <= 1.0
 
 
+def scenes(successes: list[bool], first: int = 1000) -> dict:
+    """A results.json's episodes: one rollout per environment seed first, first + 1, ..."""
+    return {"episodes": [{"seed": first + i, "success": ok} for i, ok in enumerate(successes)]}
+
+
+def test_paired_difference_interval_pairs_rollouts_by_scene():
+    # 4 scenes, d_k = 0, 1, 0, 0: the bootstrap mean is Binomial(4, 1/4) / 4, whose 2.5 and 97.5 percentiles are 0 and 0.75
+    lo, hi = paired_difference_interval([scenes([True, True, False, False])], [scenes([True, False, False, False])])
+    assert (lo, hi) == (0.0, 0.75)
+    same = [scenes([True, False] * 5)]
+    assert paired_difference_interval(same, same) == (0.0, 0.0)
+    # two methods failing the same hard scenes: 40/50 against 35/50, the extra failures in 5 scenes of the same 15. Pooled
+    # rollouts (Newcombe) cannot tell this from chance; paired by scene the difference is clear
+    a, b = scenes([i >= 10 for i in range(50)]), scenes([i >= 15 for i in range(50)])
+    lo, hi = paired_difference_interval([a, a], [b, b])
+    assert difference_interval(80, 100, 70, 100)[0] < 0 < lo < 0.1 < hi
+    # several training seeds of each method: the mean of each method's per-scene share
+    lo, hi = paired_difference_interval([scenes([True] * 4), scenes([False] * 4)], [scenes([False] * 4)])
+    assert lo == hi == 0.5
+    # no pairing without the same scenes in every run, or without per-rollout records
+    assert paired_difference_interval([scenes([True] * 4)], [scenes([True] * 4, first=2000)]) is None
+    assert paired_difference_interval([scenes([True] * 4)], [scenes([True] * 3)]) is None
+    assert paired_difference_interval([{"episodes": []}], [scenes([True])]) is None
+
+
 def test_compare_against_pairs_methods_and_variants(tmp_path):
     """--against cp: BiKC+ minus CP per seed, their mean and spread and Newcombe's interval; a variant is paired
     only with the same variant of CP, and a variant CP lacks gets no row."""
@@ -136,7 +168,8 @@ def test_compare_against_pairs_methods_and_variants(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     lo, hi = difference_interval(16, 20, 10, 20)
-    assert f"| bikc_plus − cp | 2 / 2 | +20.0/+40.0 | +30.0 | 10.0 | {100 * lo:+.1f} to {100 * hi:+.1f} |" in out.stdout
+    # these runs keep no per-rollout records, so nothing can be paired by environment seed: the last column says so
+    assert f"| bikc_plus − cp | 2 / 2 | +20.0/+40.0 | +30.0 | 10.0 | {100 * lo:+.1f} to {100 * hi:+.1f} | – |" in out.stdout
     lo, hi = difference_interval(6, 20, 12, 20)
     assert f"| bikc_plus − cp, variant | 2 / 2 | -30.0/-30.0 | -30.0 | 0.0 | {100 * lo:+.1f} to {100 * hi:+.1f} |" in out.stdout
     assert "only mine |" not in out.stdout.split("minus cp's")[1]  # CP has no such variant: nothing to subtract
