@@ -32,6 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bikc.envs.rotations import quat_conj, quat_rotate  # noqa: E402
+
 LIFT_M = 0.03  # above the table: lifted
 MOUTH_M = 0.125  # peg centre to socket centre along the socket's axis at the sleeve's mouth
 SLEEVE_M = 0.12  # peg centre closer than this: its tip is inside the sleeve
@@ -40,25 +42,13 @@ TURNED_DEG = 20.0
 CLASSES = ("not lifted", "dropped", "peg turned", "jammed", "elsewhere")
 
 
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """v (T, 3) rotated by unit quaternions q (T, 4; MuJoCo's [w, x, y, z]), row by row: a batched
-    bikc.envs.rotations.quat_rotate."""
-    w, u = q[:, :1], q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def _conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
 def rollout_geometry(object_state: np.ndarray) -> dict[str, np.ndarray]:
     """Per step: the peg's centre in the socket's frame (T, 3) and the angle (deg) between their axes."""
     o = np.asarray(object_state, dtype=np.float64)
     peg, peg_q, sock, sock_q = o[:, 0:3], o[:, 3:7], o[:, 7:10], o[:, 10:14]
-    rel = _rotate(_conj(sock_q), peg - sock)
+    rel = quat_rotate(quat_conj(sock_q), peg - sock)
     x = np.tile([1.0, 0.0, 0.0], (len(o), 1))
-    axis = _rotate(_conj(sock_q), _rotate(peg_q, x))
+    axis = quat_rotate(quat_conj(sock_q), quat_rotate(peg_q, x))
     angle = np.degrees(np.arccos(np.clip(np.abs(axis[:, 0]), 0.0, 1.0)))
     return {"rel": rel, "angle": angle}
 

@@ -339,3 +339,22 @@ def test_expert_policy_plays_insertion_revision_2_as_the_replay_does():
     played = out["episodes"][0]["trace"]["action"]
     assert np.abs(recorded[300:, 7:13] - plan_episode(make("insertion", cameras=[], expert_revision=1), seed).actions[300:, 7:13]).max() > 1e-3
     np.testing.assert_allclose(played, recorded[: len(played)], atol=1e-5)
+
+
+def test_quat_rotate_one_vector_or_row_by_row():
+    """quat_rotate is q v q* for one quaternion and, row by row, for stacked ones (insertion_failures.py rotates whole
+    traces at once): each row agrees with the Hamilton product, a rotation keeps lengths and the conjugate undoes it."""
+    from bikc.envs.rotations import quat_conj, quat_from_axis_angle, quat_mul, quat_rotate
+
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(6, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    v = rng.normal(size=(6, 3))
+    batched = quat_rotate(q, v)
+    for qi, vi, out in zip(q, v, batched):
+        product = quat_mul(quat_mul(qi, np.concatenate([[0.0], vi])), quat_conj(qi))
+        assert np.allclose(out, product[1:]) and abs(product[0]) < 1e-12
+        assert np.allclose(quat_rotate(qi, vi), out)
+    assert np.allclose(np.linalg.norm(batched, axis=1), np.linalg.norm(v, axis=1))
+    assert np.allclose(quat_rotate(quat_conj(q), batched), v)
+    assert np.allclose(quat_rotate(quat_from_axis_angle([0, 0, 1], 90), [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0])

@@ -20,7 +20,8 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
+    """The conjugate of q (4,) or of each row of q (..., 4)."""
+    return np.asarray(q, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def quat_from_axis_angle(axis: np.ndarray | list[float], degrees: float) -> np.ndarray:
@@ -31,9 +32,12 @@ def quat_from_axis_angle(axis: np.ndarray | list[float], degrees: float) -> np.n
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vector v by unit quaternion q."""
-    qv = np.concatenate([[0.0], v])
-    return quat_mul(quat_mul(q, qv), quat_conj(q))[1:]
+    """Rotate vector v (3,) by unit quaternion q (4,), or each row of v (..., 3) by the matching row of q (..., 4):
+    q v q*, written as v + w t + u x t with t = 2 u x v (u the vector part, w the scalar)."""
+    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
 
 
 def quat_slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
