@@ -351,7 +351,7 @@ def test_quat_rotate_one_vector_or_row_by_row():
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     v = rng.normal(size=(6, 3))
     batched = quat_rotate(q, v)
-    for qi, vi, out in zip(q, v, batched):
+    for qi, vi, out in zip(q, v, batched, strict=True):
         product = quat_mul(quat_mul(qi, np.concatenate([[0.0], vi])), quat_conj(qi))
         assert np.allclose(out, product[1:]) and abs(product[0]) < 1e-12
         assert np.allclose(quat_rotate(qi, vi), out)
