@@ -21,7 +21,8 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
     """The conjugate of q (4,) or of each row of q (..., 4)."""
-    return np.asarray(q, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+    q = np.asarray(q)
+    return np.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
 
 
 def quat_from_axis_angle(axis: np.ndarray | list[float], degrees: float) -> np.ndarray:
@@ -32,9 +33,11 @@ def quat_from_axis_angle(axis: np.ndarray | list[float], degrees: float) -> np.n
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vector v (3,) by unit quaternion q (4,), or each row of v (..., 3) by the matching row of q (..., 4):
-    q v q*, written as v + w t + u x t with t = 2 u x v (u the vector part, w the scalar)."""
-    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+    """Rotate vector v (3,) by unit quaternion q (4,), q v q*, or each row of v (..., 3) by the matching row of q
+    (..., 4), written as v + w t + u x t with t = 2 u x v (u the vector part, w the scalar)."""
+    q, v = np.asarray(q), np.asarray(v)
+    if q.ndim == 1 and v.ndim == 1:  # one vector: the Hamilton products, as the scripted experts always computed it
+        return quat_mul(quat_mul(q, np.concatenate([[0.0], v])), quat_conj(q))[1:]
     w, u = q[..., :1], q[..., 1:]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
