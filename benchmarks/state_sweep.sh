@@ -8,9 +8,9 @@
 # runs/<task>/<method>/<run-name>_s<seed>; the tables (cumulative per-stage success, overall with its
 # 95% interval, latency, duration, wall minutes; a "mean of 3 seeds" row for BiKC+ and CP) to
 # runs/<task>/comparison_<run-name>.md. After the paper's settings, labelled variants of the BiKC+ and
-# CP runs are evaluated with tools/eval.py (VARIANTS=0 skips them): deterministic sampling, BiKC+
-# re-predicting its keypose every chunk, BiKC+ with temporal ensembling of its chunks, and BiKC+ over
-# eps 0.02 .. 0.3 (seed 0). A rerun skips what
+# CP runs are evaluated with tools/eval.py (VARIANTS=0 skips them): the paper's protocol of 3 blocks of 50
+# evaluation seeds, deterministic sampling, BiKC+ re-predicting its keypose every chunk, BiKC+ with temporal
+# ensembling of its chunks, and BiKC+ over eps 0.02 .. 0.3 (seed 0). A rerun skips what
 # is done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,6 +48,9 @@ for task in $TASKS; do
       cp_run=runs/$task/cp/${NAME}_s$s
       kp_run=runs/$task/bikc_plus/${NAME}_s$s
       [ -d "$cp_run" ] && variant "$cp_run" "cp, deterministic sampling" --sampling sample_temperature=0
+      # the paper's protocol: 3 blocks of 50 evaluation seeds (the first block is the headline's 50), under a minute each
+      [ -d "$cp_run" ] && variant "$cp_run" "cp, 3 blocks of 50 (paper's protocol)" evaluate.seeds=3
+      [ -d "$kp_run" ] && variant "$kp_run" "bikc_plus, 3 blocks of 50 (paper's protocol)" evaluate.seeds=3
       if [ -d "$kp_run" ]; then
         variant "$kp_run" "bikc_plus, deterministic sampling" --sampling sample_temperature=0 --keypose-sampling sample_temperature=0
         variant "$kp_run" "bikc_plus, re-predict every chunk" evaluate.repredict=chunk
