@@ -212,3 +212,22 @@ def test_eps_curve_keeps_the_seed_sets_apart(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "| 0.06 | 100 | 100 | 25 |" in out.stdout and "| 0.1 | 100 | 100 | 75 |" in out.stdout
     assert (run / "report" / "eps_curve_tuning.png").is_file()
+
+
+def test_compare_warns_when_one_run_is_evaluated_twice_under_one_label(tmp_path):
+    """Two evaluations of one run with the same label on the same seeds would each count as a training seed in the
+    seed means and the pooled intervals: compare.py names both folders; distinct labels pass without a word."""
+    import shutil
+
+    run = fake_run(tmp_path, "cp", "s0", 0, 5)
+    fake_eval(run, "cp, variant", 6)
+    fake_eval(run, "cp, other", 7)
+    cmd = [sys.executable, str(REPO / "tools" / "compare.py"), str(run), "--evals", "--out", str(tmp_path / "cmp")]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "warning" not in out.stderr
+    shutil.copytree(run / "evals" / "cp_variant", run / "evals" / "again")
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    warning = [line for line in out.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warning) == 1 and str(run / "evals" / "cp_variant") in warning[0] and str(run / "evals" / "again") in warning[0]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import sys
 from pathlib import Path
 
 from bikc.cli.common import console_script
@@ -55,6 +56,19 @@ def with_seed_means(rows: list[dict]) -> list[dict]:
         if len(runs) >= 2 and len({r["seed"] for r in runs}) == len(runs):
             out.append(seed_mean(runs, f"{method} (mean of {len(runs)} seeds)"))
     return out
+
+
+def repeated_evaluations(rows: list[dict]) -> list[list[Path]]:
+    """Groups of two or more evaluations of one run under one label and seed set: each would count as a training
+    seed of its own in the means, the per-seed differences and the pooled intervals."""
+    seen: dict[tuple, list[Path]] = {}
+    for r in rows:
+        run = Path(r["run"])
+        owner = run.parent.parent if run.parent.name == "evals" else run
+        res = r["results"]
+        key = (str(owner.resolve()), r["method"], res.get("seed_set"), tuple(sorted(e.get("seed") for e in res.get("episodes") or [])))
+        seen.setdefault(key, []).append(run)
+    return [runs for runs in seen.values() if len(runs) > 1]
 
 
 def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) -> list[dict]:
@@ -111,6 +125,9 @@ def main() -> int:
     from bikc.results import TABLE_NOTE, bar_chart, difference_table, markdown_table, modes_table
 
     rows = find_runs(args.paths, args.evals, args.run_name)
+    for runs in repeated_evaluations(rows):
+        print(f"warning: {' and '.join(map(str, runs))} evaluate the same run under one label on the same seeds; the tables "
+              "count each as a training seed of its own: remove the extra folders or give them another --label", file=sys.stderr)
     by_task: dict[str, list[dict]] = {}
     for r in rows:
         by_task.setdefault(r["results"]["task"], []).append(r)
