@@ -6,16 +6,18 @@ import numpy as np
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
+    """Hamilton product a * b, of two quaternions (4,) or row by row of stacked ones (..., 4)."""
+    a, b = np.asarray(a), np.asarray(b)
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw,
-        ]
+        ],
+        axis=-1,
     )
 
 
@@ -33,14 +35,10 @@ def quat_from_axis_angle(axis: np.ndarray | list[float], degrees: float) -> np.n
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vector v (3,) by unit quaternion q (4,), q v q*, or each row of v (..., 3) by the matching row of q
-    (..., 4), written as v + w t + u x t with t = 2 u x v (u the vector part, w the scalar)."""
-    q, v = np.asarray(q), np.asarray(v)
-    if q.ndim == 1 and v.ndim == 1:  # one vector: the Hamilton products, as the scripted experts always computed it
-        return quat_mul(quat_mul(q, np.concatenate([[0.0], v])), quat_conj(q))[1:]
-    w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    """Rotate vector v (3,) by unit quaternion q (4,), q v q*, or each row of v (..., 3) by the matching row of q (..., 4)."""
+    v = np.asarray(v, dtype=float)
+    qv = np.concatenate([np.zeros((*v.shape[:-1], 1)), v], axis=-1)
+    return quat_mul(quat_mul(q, qv), quat_conj(q))[..., 1:]
 
 
 def quat_slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
