@@ -214,9 +214,10 @@ def test_eps_curve_keeps_the_seed_sets_apart(tmp_path):
     assert (run / "report" / "eps_curve_tuning.png").is_file()
 
 
-def test_compare_warns_when_one_run_is_evaluated_twice_under_one_label(tmp_path):
+def test_compare_counts_one_run_evaluated_twice_under_one_label_once(tmp_path):
     """Two evaluations of one run with the same label on the same seeds would each count as a training seed in the
-    seed means and the pooled intervals: compare.py names both folders; distinct labels pass without a word."""
+    seed means and the pooled intervals: compare.py names both folders, keeps the first and leaves the copy out of
+    the tables; distinct labels pass without a word."""
     import shutil
 
     run = fake_run(tmp_path, "cp", "s0", 0, 5)
@@ -226,8 +227,14 @@ def test_compare_warns_when_one_run_is_evaluated_twice_under_one_label(tmp_path)
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "warning" not in out.stderr
+    first = out.stdout
     shutil.copytree(run / "evals" / "cp_variant", run / "evals" / "again")
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     warning = [line for line in out.stderr.splitlines() if line.startswith("warning:")]
     assert len(warning) == 1 and str(run / "evals" / "cp_variant") in warning[0] and str(run / "evals" / "again") in warning[0]
+    assert "counted once" in warning[0]
+    assert out.stdout.count("| cp, variant |") == 1 and "mean of 2 seeds" not in out.stdout
+    listed = next(line for line in out.stdout.splitlines() if line.startswith("Runs:"))
+    assert (str(run / "evals" / "again") in listed) != (str(run / "evals" / "cp_variant") in listed)  # one listed
+    assert out.stdout.replace("/again`", "/cp_variant`") == first

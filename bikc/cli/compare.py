@@ -58,17 +58,37 @@ def with_seed_means(rows: list[dict]) -> list[dict]:
     return out
 
 
-def repeated_evaluations(rows: list[dict]) -> list[list[Path]]:
-    """Groups of two or more evaluations of one run under one label and seed set: each would count as a training
-    seed of its own in the means, the per-seed differences and the pooled intervals."""
-    seen: dict[tuple, list[Path]] = {}
+def repeated_evaluations(rows: list[dict]) -> list[list[dict]]:
+    """Groups of two or more evaluations of one run under one label and seed set, in the rows' order: each would count
+    as a training seed of its own in the means, the per-seed differences and the pooled intervals."""
+    seen: dict[tuple, list[dict]] = {}
     for r in rows:
-        run = Path(r["run"])
-        owner = run.parent.parent if run.parent.name == "evals" else run
         res = r["results"]
-        key = (str(owner.resolve()), r["method"], res.get("seed_set"), tuple(sorted(e.get("seed") for e in res.get("episodes") or [])))
-        seen.setdefault(key, []).append(run)
-    return [runs for runs in seen.values() if len(runs) > 1]
+        key = (str(Path(r.get("owner", r["run"])).resolve()), r["method"], res.get("seed_set"),
+               tuple(sorted(e.get("seed") for e in res.get("episodes") or [])))
+        seen.setdefault(key, []).append(r)
+    return [group for group in seen.values() if len(group) > 1]
+
+
+def count_once(rows: list[dict]) -> list[dict]:
+    """The rows with every repeated evaluation (``repeated_evaluations``) counted once: the earliest written of each
+    group stays (then the first by folder), the others are left out of every table, with a warning on stderr that
+    names the folders."""
+
+    def written(r: dict) -> tuple[float, str]:
+        try:
+            return (Path(r["run"]) / "results.json").stat().st_mtime, str(r["run"])
+        except OSError:
+            return float("inf"), str(r["run"])
+
+    dropped: set[int] = set()
+    for group in repeated_evaluations(rows):
+        kept, *extra = sorted(group, key=written)
+        dropped.update(id(r) for r in extra)
+        print(f"warning: {' and '.join(str(r['run']) for r in group)} evaluate the same run under one label on the same "
+              f"seeds; counted once ({kept['run']}), the others are left out of the tables: remove the extra folders or "
+              "give them another --label", file=sys.stderr)
+    return [r for r in rows if id(r) not in dropped]
 
 
 def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) -> list[dict]:
@@ -96,13 +116,14 @@ def find_runs(paths: list[Path], with_evals: bool, run_name: str | None = None) 
                 stamps = read_stamps(run)
                 wall = sum(v.get("seconds", 0.0) for k, v in stamps.items() if k != "report") / 60.0 if stamps else None
                 rows.append({"method": base, "results": res, "wall_minutes": wall, "run": run,
-                             "seed": run_seed(run, res), "base": base})
+                             "seed": run_seed(run, res), "base": base, "owner": run})
             if with_evals and (run / "evals").is_dir():
                 for ev in sorted((run / "evals").iterdir()):
                     res = read_results(ev)
                     if res is not None:
                         rows.append({"method": res.get("method", run.parent.name), "results": res,
-                                     "wall_minutes": None, "run": ev, "seed": run_seed(run, res), "base": base})
+                                     "wall_minutes": None, "run": ev, "seed": run_seed(run, res), "base": base,
+                                     "owner": run})
     if not rows:
         raise BikcError(f"no evaluated runs (results.json) under {', '.join(map(str, paths))}")
     return sorted(rows, key=lambda r: (ORDER.index(r["method"]) if r["method"] in ORDER else len(ORDER), r["method"]))
@@ -124,10 +145,7 @@ def main() -> int:
     from bikc.files import atomic_write_text
     from bikc.results import TABLE_NOTE, bar_chart, difference_table, markdown_table, modes_table
 
-    rows = find_runs(args.paths, args.evals, args.run_name)
-    for runs in repeated_evaluations(rows):
-        print(f"warning: {' and '.join(map(str, runs))} evaluate the same run under one label on the same seeds; the tables "
-              "count each as a training seed of its own: remove the extra folders or give them another --label", file=sys.stderr)
+    rows = count_once(find_runs(args.paths, args.evals, args.run_name))
     by_task: dict[str, list[dict]] = {}
     for r in rows:
         by_task.setdefault(r["results"]["task"], []).append(r)
