@@ -150,11 +150,11 @@ class Insertion(AlohaTask):
     # trajectory.clock_steps: task (the state BiKC+ config): the steps since the last keypose switch are an input
     # of the trajectory generator, up to 200. Both arms slow almost to a stop where they meet and restart slowly
     # (the expert's 20-step hold there); without the clock a learned generator that arrives where the expert
-    # stood often stays until the episode ends (README, "Insertion's sub-stage clock").
+    # stood often stays until the episode ends (docs/results.md, "Insertion's sub-stage clock").
     generator_clock_steps = 200
     # trajectory.max_steps: task (the state configs, BiKC+'s and CP's generators): 30000 steps instead of 20000.
     # Tuning seeds, 300 rollouts a training seed: BiKC+ 87.7 / 81.7 / 86.3 -> 92.0 / 89.7 / 93.3, CP 73.7 / 68.0 /
-    # 74.0 -> 76.3 / 76.7 / 77.7 (README, "How the state configs' recipe was chosen"); 13-28 minutes here
+    # 74.0 -> 76.3 / 76.7 / 77.7 (docs/results.md, "How the state configs' recipe was chosen"); 13-28 minutes here
     generator_max_steps = 30000
     PEG_Z = 0.01
     SOCKET_Z = 0.022

@@ -1,6 +1,6 @@
 # BiKC+ on low-dim observations, sized for a 2-core CPU (about 20-30 minutes a task here). Same algorithm as
 # configs/bikc_plus.yaml (Algorithm 1 with the paper's random one-step sampling and eps = 0.06); deliberate
-# differences from the paper's image settings, each measured (README, "Results on this machine"): joint
+# differences from the paper's image settings, each measured (README, "Results on this machine"; the full record in docs/results.md): joint
 # state + object poses instead of the top camera (no rendering at all), MLP networks with a noise-level
 # input gain (the paper: a 1-D UNet, 16x slower to train here), a fixed N = 11 consistency
 # discretization, a minimum gap between bimanual keyposes, and 20000-30000 training steps (paper: 100k).

@@ -3,7 +3,7 @@
 # (bikc_plus.yaml: 1024 x 3 MLP with the noise-level input gain, the same head), trained the same steps
 # (20000 on Transfer, 30000 on Insertion), so the two methods differ only in the keyposes. Measured, 3 training seeds, 50 evaluation seeds:
 # Transfer 80.7, Insertion 82.0; the earlier CP recipe (512 x 3, no input gain, 6000 steps) gave 45.3 and
-# 6.0, and collapses at 1024 x 3 (0.3% on Transfer's tuning seeds). See the README's "A wider trajectory
+# 6.0, and collapses at 1024 x 3 (0.3% on Transfer's tuning seeds). See docs/results.md, "A wider trajectory
 # generator". Everything not set here is BiKC+'s: the same data, encoder, head and evaluation.
 base: bikc_plus.yaml
 method: cp

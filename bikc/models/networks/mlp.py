@@ -8,7 +8,7 @@ Two ways for the noise level and the condition to reach the network (``condition
   computed from the step embedding and the condition (FiLM, as in the 1-D UNet).
 
 Two options aimed at consistency models, whose network must behave very differently across noise
-levels (measured on the state configs: see the README's "Results on this machine"):
+levels (measured on the state configs: see docs/results.md):
 
 * ``input_gain`` adds g(t) * x_t to the output, a scalar gain learned as a function of the step
   embedding. Under the consistency parameterization f = c_skip x + c_out F(c_in x), a narrow (near
@@ -31,7 +31,7 @@ added. The paper's 1-D UNet makes neighbouring actions of a chunk share most of 
 MLP computes each of the H x D outputs separately, so whatever a one-step draw gets wrong, it gets wrong
 independently at every step of the chunk (measured on Transfer rollouts: consecutive actions of one draw
 differ by 0.023 rad, the demonstrations' by 0.008). The gain path stays unprojected, so the
-parameterization can still pass x_t through at low noise levels. Measured on Transfer (README, "Where
+parameterization can still pass x_t through at low noise levels. Measured on Transfer (docs/results.md, "Where
 the draws' spread comes from"): worse than off over 3 training seeds, so no config sets it.
 """
 
