@@ -182,6 +182,31 @@ def test_karras_sigmas_and_curriculum():
     assert curriculum_steps(999, K, 10, 160) == 161 and curriculum_steps(5000, K, 10, 160) == 161
 
 
+
+def test_consistency_warns_of_sample_sigmas_training_never_visits(caplog):
+    fixed = lambda **kw: ConsistencyHead(ConsistencyConfig(s0=10, s1=10, **kw), net=torch.nn.Identity(),  # noqa: E731
+                                         sample_shape=(1, 2), cond_dim=1, total_steps=30000)
+    head = fixed()
+    torch.testing.assert_close(head.trained_sigmas(), karras_sigmas(11, 0.002, 80.0, 7.0))  # one grid of 11
+    with caplog.at_level("WARNING", logger="bikc"):
+        head.configure_sampling(sample_sigmas=[0.9654, 12.3816])  # grid levels, as printed to 4 decimals
+        assert head.untrained_sample_sigmas() == [] and not caplog.records
+        head.configure_sampling(sample_sigmas=[0.821, 0.3183])
+        assert [s for s, _ in head.untrained_sample_sigmas()] == [0.821]
+        assert head.untrained_sample_sigmas()[0][1] == pytest.approx(0.965417, rel=1e-5)
+        assert len(caplog.records) == 1 and "0.821" in caplog.text and "0.965417" in caplog.text
+        caplog.clear()
+        fixed(sample_sigmas=[2.0])  # a config that names one warns when the head is built
+        assert len(caplog.records) == 1 and "2.51522" in caplog.text
+    # the paper's curriculum visits the union of its grids: 11, 21, ..., 161 levels (nested), all of 161's
+    curriculum = ConsistencyHead(ConsistencyConfig(), net=torch.nn.Identity(), sample_shape=(1, 2), cond_dim=1, total_steps=1000)
+    torch.testing.assert_close(curriculum.trained_sigmas(), karras_sigmas(161, 0.002, 80.0, 7.0))
+    level = float(karras_sigmas(161, 0.002, 80.0, 7.0)[100])
+    curriculum.configure_sampling(sample_sigmas=[level])
+    assert curriculum.untrained_sample_sigmas() == []
+    curriculum.configure_sampling(sample_sigmas=[level * 1.01])
+    assert len(curriculum.untrained_sample_sigmas()) == 1
+
 def test_consistency_loss_weighting_and_pseudo_huber():
     """With a network that outputs zeros, f(x, sigma) = c_skip x, so the loss has a closed form."""
 

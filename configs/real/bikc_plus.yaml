@@ -16,9 +16,12 @@ data:
   path: null             # required: the imported episodes (tools/import_aloha.py --task aloha_real)
 keyposes: {identifier: {name: gripper}}   # no contact sensing on the rig: contacts guessed from the grippers
 keypose_predictor:
-  head: {sample_sigmas: [0.821]}   # two-step sampling: one step from sigma_max, re-noised to 0.821 (iCT's choice), one more
+  # two-step sampling: one step from sigma_max, re-noised to 0.848188, one more. iCT re-noises to 0.821; we
+  # take the nearest level the curriculum trains (its 161-level grid, index 62), because off the trained
+  # levels the state configs' generators failed outright (docs/results.md, "Two-step sampling").
+  head: {sample_sigmas: [0.848188]}
 trajectory:
-  head: {sample_sigmas: [0.821]}
+  head: {sample_sigmas: [0.848188]}
 train:
   max_steps: 100000      # the paper: 1000 epochs on the rig; size it to your data (steps ~ epochs x frames / 64)
 evaluate:

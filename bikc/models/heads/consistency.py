@@ -15,6 +15,7 @@ The math, with the paper's equations:
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -84,6 +85,42 @@ class ConsistencyHead(Head):
 
     def __init__(self, cfg: ConsistencyConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
         super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
+        self._warn_untrained_sample_sigmas()
+
+    def sampling_changed(self) -> None:
+        self._warn_untrained_sample_sigmas()
+
+    def trained_sigmas(self) -> torch.Tensor:
+        """Every noise level consistency training visits in ``total_steps`` steps: the union of the
+        curriculum's Karras grids (with s0 = s1, one grid of s0 + 1 levels), ascending, float64."""
+        total = max(1, self.total_steps)
+        k_prime = max(1, math.floor(total / (math.log2(math.floor(self.cfg.s1 / self.cfg.s0)) + 1)))
+        counts = {curriculum_steps(k, total, self.cfg.s0, self.cfg.s1) for k in range(0, total, k_prime)}
+        grids = [karras_sigmas(n, self.cfg.sigma_min, self.cfg.sigma_max, self.cfg.rho) for n in sorted(counts)]
+        return torch.unique(torch.cat(grids))
+
+    def untrained_sample_sigmas(self, tolerance: float = 1e-3) -> list[tuple[float, float]]:
+        """The ``sample_sigmas`` farther than ``tolerance`` in log sigma (0.1%) from every level training
+        visits, each with its nearest trained level. The network has only seen the trained levels, and
+        off them it can fail outright: with the state configs' fixed grid of 11 levels, two-step sampling
+        re-noised to a grid level (0.0851, 0.3183, 0.9654, 12.38) kept BiKC+ on Insertion at 86-98% (50
+        tuning seeds), while 0.9554 or 0.31, 1% and 3% off a level, gave 0%, as did 0.821 (iCT's choice),
+        0.3 and 2.0 over 300 tuning seeds (one-step: 91.3%)."""
+        trained = torch.log(self.trained_sigmas())
+        out = []
+        for s in self.cfg.sample_sigmas:
+            gap = (trained - math.log(s)).abs()
+            if float(gap.min()) > tolerance:
+                out.append((float(s), float(trained[gap.argmin()].exp())))
+        return out
+
+    def _warn_untrained_sample_sigmas(self) -> None:
+        for s, nearest in self.untrained_sample_sigmas():
+            logging.getLogger("bikc").warning(
+                "consistency head: sample_sigmas value %g is a noise level training never visits (s0=%d, s1=%d, "
+                "%d steps); the nearest trained one is %.6g. Levels even 1%% off the trained grid were measured to "
+                "break the samples: use trained levels (ConsistencyHead.trained_sigmas lists them)",
+                s, self.cfg.s0, self.cfg.s1, self.total_steps, nearest)
 
     @property
     def nfe(self) -> int:
