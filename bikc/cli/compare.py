@@ -64,7 +64,7 @@ def repeated_evaluations(rows: list[dict]) -> list[list[dict]]:
     seen: dict[tuple, list[dict]] = {}
     for r in rows:
         res = r["results"]
-        key = (str(Path(r.get("owner", r["run"])).resolve()), r["method"], res.get("seed_set"),
+        key = (str(Path(r["owner"]).resolve()), r["method"], res.get("seed_set"),
                tuple(sorted(e.get("seed") for e in res.get("episodes") or [])))
         seen.setdefault(key, []).append(r)
     return [group for group in seen.values() if len(group) > 1]

@@ -73,10 +73,14 @@ def karras_sigmas(n: int, sigma_min: float, sigma_max: float, rho: float) -> tor
     return (lo + i / (n - 1) * (hi - lo)) ** rho
 
 
+def curriculum_period(total_steps: int, s0: int, s1: int) -> int:
+    """K' = floor(K / (log2 floor(s1/s0) + 1)), at least 1: the steps between doublings of N."""
+    return max(1, math.floor(total_steps / (math.log2(math.floor(s1 / s0)) + 1)))
+
+
 def curriculum_steps(k: int, total_steps: int, s0: int, s1: int) -> int:
-    """N(k) = min(s0 * 2^floor(k / K'), s1) + 1 with K' = floor(K / (log2 floor(s1/s0) + 1))."""
-    k_prime = max(1, math.floor(total_steps / (math.log2(math.floor(s1 / s0)) + 1)))
-    return min(s0 * 2 ** (k // k_prime), s1) + 1
+    """N(k) = min(s0 * 2^floor(k / K'), s1) + 1 (K': ``curriculum_period``)."""
+    return min(s0 * 2 ** (k // curriculum_period(total_steps, s0, s1)), s1) + 1
 
 
 @HEADS.register("consistency", config=ConsistencyConfig)
@@ -85,16 +89,22 @@ class ConsistencyHead(Head):
 
     def __init__(self, cfg: ConsistencyConfig, net, sample_shape, cond_dim: int, total_steps: int) -> None:
         super().__init__(cfg, net, sample_shape, cond_dim, total_steps)
-        self._warn_untrained_sample_sigmas()
+        self.sampling_changed()
 
     def sampling_changed(self) -> None:
-        self._warn_untrained_sample_sigmas()
+        """Warn of every ``sample_sigmas`` level training never visits (``untrained_sample_sigmas``)."""
+        for s, nearest in self.untrained_sample_sigmas():
+            logging.getLogger("bikc").warning(
+                "consistency head: sample_sigmas value %g is a noise level training never visits (s0=%d, s1=%d, "
+                "%d steps); the nearest trained one is %.6g. Levels even 1%% off the trained grid were measured to "
+                "break the samples: use trained levels (ConsistencyHead.trained_sigmas lists them)",
+                s, self.cfg.s0, self.cfg.s1, self.total_steps, nearest)
 
     def trained_sigmas(self) -> torch.Tensor:
         """Every noise level consistency training visits in ``total_steps`` steps: the union of the
         curriculum's Karras grids (with s0 = s1, one grid of s0 + 1 levels), ascending, float64."""
         total = max(1, self.total_steps)
-        k_prime = max(1, math.floor(total / (math.log2(math.floor(self.cfg.s1 / self.cfg.s0)) + 1)))
+        k_prime = curriculum_period(total, self.cfg.s0, self.cfg.s1)
         counts = {curriculum_steps(k, total, self.cfg.s0, self.cfg.s1) for k in range(0, total, k_prime)}
         grids = [karras_sigmas(n, self.cfg.sigma_min, self.cfg.sigma_max, self.cfg.rho) for n in sorted(counts)]
         return torch.unique(torch.cat(grids))
@@ -113,14 +123,6 @@ class ConsistencyHead(Head):
             if float(gap.min()) > tolerance:
                 out.append((float(s), float(trained[gap.argmin()].exp())))
         return out
-
-    def _warn_untrained_sample_sigmas(self) -> None:
-        for s, nearest in self.untrained_sample_sigmas():
-            logging.getLogger("bikc").warning(
-                "consistency head: sample_sigmas value %g is a noise level training never visits (s0=%d, s1=%d, "
-                "%d steps); the nearest trained one is %.6g. Levels even 1%% off the trained grid were measured to "
-                "break the samples: use trained levels (ConsistencyHead.trained_sigmas lists them)",
-                s, self.cfg.s0, self.cfg.s1, self.total_steps, nearest)
 
     @property
     def nfe(self) -> int:
