@@ -47,63 +47,59 @@ case "${1:-}" in
     done ;;
   summary)
     SEEDS="$SEEDS" LEVELS="$LEVELS" python - <<'PY'
-import json, os
+import os
 from pathlib import Path
-from bikc.results import difference_interval, paired_difference_interval, wilson_interval
+from bikc.results import difference_interval, paired_difference_interval, read_results, seed_mean
 
 seeds = os.environ["SEEDS"].split()
 cands = ["1step"] + [f"2step_{lvl}" for lvl in os.environ["LEVELS"].split()]
 methods = ("bikc_plus", "cp")
 
 def load(m, seed, name):
-    f = Path(f"runs/insertion/{m}/ms_s{seed}/evals/{name}/results.json")
-    if name == "evaluation50_1step" and not f.is_file():  # the fit's own evaluation: the same seeds and sampling
-        f = f.parent.parent.parent / "results.json"
-    return json.loads(f.read_text()) if f.is_file() else None
+    run = Path(f"runs/insertion/{m}/ms_s{seed}")
+    res = read_results(run / "evals" / name)
+    if res is None and name == "evaluation50_1step":  # the fit's own evaluation: the same seeds and sampling
+        res = read_results(run)
+    return res
 
-def pooled(rs):
-    s = sum(r["aggregate"]["successes"] for r in rs)
-    n = sum(r["aggregate"]["rollouts"] for r in rs)
-    return s, n
+def pooled(rs):  # the training seeds' rollouts pooled, as compare.py's seed-mean rows pool them
+    return seed_mean([{"results": r} for r in rs], "")["results"]["aggregate"]
+
+def difference(rb, rc):
+    a, b = pooled(rb), pooled(rc)
+    lo, hi = difference_interval(a["successes"], a["rollouts"], b["successes"], b["rollouts"])
+    pr = paired_difference_interval(rb, rc)
+    return (f"{100 * (a['successes'] / a['rollouts'] - b['successes'] / b['rollouts']):+.1f} "
+            f"(Newcombe {100 * lo:+.1f} to {100 * hi:+.1f}" + (f"; paired {100 * pr[0]:+.1f} to {100 * pr[1]:+.1f})" if pr else ")"))
 
 best = {}
 for split, prefix in (("tuning seeds, 300 rollouts a training seed", "tuning300"), ("evaluation seeds, 50 a training seed", "evaluation50")):
     print(f"\n{split} (insert %, training seeds {' / '.join(seeds)}; pooled with Wilson 95%)\n")
-    print("| sampling | BiKC+ | CP | BiKC+ minus CP (Newcombe; paired by environment seed) |\n|---|---|---|---|")
+    print("| sampling | BiKC+ | CP | BiKC+ minus CP |\n|---|---|---|---|")
     res = {(m, c): [load(m, s, f"{prefix}_{c}") for s in seeds] for m in methods for c in cands}
+    done = {k: rs for k, rs in res.items() if all(r is not None for r in rs)}
     for c in cands:
         cells = []
         for m in methods:
-            rs = res[m, c]
-            if any(r is None for r in rs):
+            if (m, c) not in done:
                 cells.append("–"); continue
-            s, n = pooled(rs); lo, hi = wilson_interval(s, n)
-            cells.append(" / ".join(f"{100 * r['aggregate']['overall']['mean']:.1f}" for r in rs)
-                         + f" (**{100 * s / n:.1f}**, {100 * lo:.0f}–{100 * hi:.0f})")
-        d = "–"
-        if all(r is not None for m in methods for r in res[m, c]):
-            (s1, n1), (s2, n2) = pooled(res["bikc_plus", c]), pooled(res["cp", c])
-            lo, hi = difference_interval(s1, n1, s2, n2)
-            pr = paired_difference_interval(res["bikc_plus", c], res["cp", c])
-            d = f"{100 * (s1 / n1 - s2 / n2):+.1f} ({100 * lo:+.1f} to {100 * hi:+.1f}" + (
-                f"; {100 * pr[0]:+.1f} to {100 * pr[1]:+.1f})" if pr else ")")
+            a = pooled(done[m, c]); lo, hi = a["overall_ci95"]
+            cells.append(" / ".join(f"{100 * r['aggregate']['overall']['mean']:.1f}" for r in done[m, c])
+                         + f" (**{100 * a['successes'] / a['rollouts']:.1f}**, {100 * lo:.0f}–{100 * hi:.0f})")
+        d = difference(done["bikc_plus", c], done["cp", c]) if all((m, c) in done for m in methods) else "–"
         print(f"| {c} | {cells[0]} | {cells[1]} | {d} |")
     if prefix == "tuning300":
         for m in methods:
-            done = {c: pooled(res[m, c]) for c in cands if all(r is not None for r in res[m, c])}
-            if len(done) == len(cands):
-                best[m] = max(cands, key=lambda c: done[c][0])  # ties: the earlier (one step first)
+            if all((m, c) in done for c in cands):
+                best[m] = max(cands, key=lambda c: pooled(done[m, c])["successes"])  # ties: the earlier (one step first)
         print("\nchosen on the tuning seeds: " + (", ".join(f"{m} {c}" for m, c in best.items()) or "(not all done)"))
 if len(best) == 2:
     rb = [load("bikc_plus", s, f"evaluation50_{best['bikc_plus']}") for s in seeds]
     rc = [load("cp", s, f"evaluation50_{best['cp']}") for s in seeds]
     if all(r is not None for r in rb + rc):
-        (s1, n1), (s2, n2) = pooled(rb), pooled(rc)
-        lo, hi = difference_interval(s1, n1, s2, n2)
-        pr = paired_difference_interval(rb, rc)
-        print(f"\neach at its choice, evaluation seeds: BiKC+ {100 * s1 / n1:.1f} ({best['bikc_plus']}), CP {100 * s2 / n2:.1f} "
-              f"({best['cp']}): {100 * (s1 / n1 - s2 / n2):+.1f} (Newcombe {100 * lo:+.1f} to {100 * hi:+.1f}"
-              + (f"; paired {100 * pr[0]:+.1f} to {100 * pr[1]:+.1f})" if pr else ")"))
+        a, b = pooled(rb), pooled(rc)
+        print(f"\neach at its choice, evaluation seeds: BiKC+ {100 * a['successes'] / a['rollouts']:.1f} ({best['bikc_plus']}), "
+              f"CP {100 * b['successes'] / b['rollouts']:.1f} ({best['cp']}): {difference(rb, rc)}")
 PY
     ;;
   *) echo "usage: $0 fit | tune | evaluate METHOD=<1|level> ... | summary" >&2; exit 2 ;;

@@ -182,7 +182,6 @@ def test_karras_sigmas_and_curriculum():
     assert curriculum_steps(999, K, 10, 160) == 161 and curriculum_steps(5000, K, 10, 160) == 161
 
 
-
 def test_consistency_warns_of_sample_sigmas_training_never_visits(caplog):
     fixed = lambda **kw: ConsistencyHead(ConsistencyConfig(s0=10, s1=10, **kw), net=torch.nn.Identity(),  # noqa: E731
                                          sample_shape=(1, 2), cond_dim=1, total_steps=30000)
@@ -206,6 +205,7 @@ def test_consistency_warns_of_sample_sigmas_training_never_visits(caplog):
     assert curriculum.untrained_sample_sigmas() == []
     curriculum.configure_sampling(sample_sigmas=[level * 1.01])
     assert len(curriculum.untrained_sample_sigmas()) == 1
+
 
 def test_consistency_loss_weighting_and_pseudo_huber():
     """With a network that outputs zeros, f(x, sigma) = c_skip x, so the loss has a closed form."""
