@@ -9,6 +9,9 @@ work starts. Overrides:
   node (a previous head's settings, say) do not survive;
 * ``key={name: ddpm}``: replace the whole node with an inline mapping;
 * ``task=insertion``: switch the task, keeping the task settings (cameras, resolution, ...).
+
+A config's ``task_overrides`` maps a task name to overrides in the same syntax, applied when the run is
+on that task (before the command line's, which win): ``task_overrides: {insertion: [trajectory.max_steps=12000]}``.
 """
 
 from __future__ import annotations
@@ -422,7 +425,7 @@ def _merge_onto(base: DictConfig, top: DictConfig) -> DictConfig:
             OmegaConf.update(base, dotted, None, merge=False)  # another component: the base's node does not apply
     try:
         return OmegaConf.merge(base, top)  # type: ignore[return-value]
-    except OmegaConfBaseException as err:
+    except (OmegaConfBaseException, TypeError) as err:  # TypeError: a list where the base has a mapping, or back
         raise ConfigError(f"cannot merge a config onto its base: {err}") from None
 
 
@@ -544,10 +547,38 @@ def validate(raw: DictConfig | dict, source: str = "config") -> DictConfig:
     return OmegaConf.create(resolved)
 
 
+def apply_task_overrides(raw: DictConfig, overrides: Sequence[str] = (), source: str = "config") -> DictConfig:
+    """Consume the config's ``task_overrides`` (a task name -> a list of ``key=value`` overrides, the command
+    line's syntax): the run's task's list is applied, then ``overrides`` again, so the command line wins.
+    The resolved config keeps the values, not the table."""
+    from bikc.plugins import load_builtins
+
+    table = raw.pop("task_overrides", None) if isinstance(raw, DictConfig) else None
+    if table is None:
+        return raw
+    if not isinstance(table, DictConfig):
+        raise ConfigError(f"{source}: task_overrides must map a task name to a list of key=value overrides, got {table!r}")
+    load_builtins()
+    for name, items in table.items():
+        TASKS.get(str(name), where=f"task_overrides.{name}")  # a misspelt task name would silently never apply
+        if not OmegaConf.is_list(items) or not all(isinstance(t, str) for t in items):
+            raise ConfigError(f"{source}: task_overrides.{name} must be a list of key=value strings "
+                              f"(e.g. [trajectory.max_steps=12000]), got {items!r}")
+        if any(t.split("=", 1)[0].strip().split(".")[0] in ("task", "task_overrides") for t in items):
+            raise ConfigError(f"{source}: task_overrides.{name} cannot set the task or task_overrides: {list(items)}")
+    task = OmegaConf.select(raw, "task.name", default=None)
+    if task in table:
+        apply_overrides(raw, list(table[task]))
+        apply_overrides(raw, overrides)
+    return raw
+
+
 def load_config(path: str | Path, overrides: Sequence[str] = ()) -> DictConfig:
-    """Read ``path``, apply ``overrides`` and validate the whole config. Raises ConfigError."""
+    """Read ``path``, apply ``overrides`` (and the task's ``task_overrides``) and validate the whole config.
+    Raises ConfigError."""
     raw = read_config(path)
     apply_overrides(raw, overrides)
+    apply_task_overrides(raw, overrides, source=str(path))
     return validate(raw, source=str(path))
 
 

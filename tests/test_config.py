@@ -192,7 +192,7 @@ def test_the_sub_stage_clock_is_each_tasks_choice_for_bikc_plus_only(tmp_path):
 def test_the_generator_budget_is_each_tasks_choice_for_bikc_plus_and_cp(tmp_path):
     """trajectory.max_steps: task (BiKC+) and train.max_steps: task (CP, one level) resolve to the task's
     generator budget: 30000 steps on Insertion, 20000 on Transfer (whose runs keep their keys); the baselines
-    that are not measured at 30000 pin their own; the number is saved."""
+    have their own, chosen on the tuning seeds; the number is saved."""
     from bikc.pipeline import level_max_steps, stage_key
 
     state, cp = REPO / "configs/state/bikc_plus.yaml", REPO / "configs/state/cp.yaml"
@@ -204,14 +204,48 @@ def test_the_generator_budget_is_each_tasks_choice_for_bikc_plus_and_cp(tmp_path
         assert stage_key(insertion, "fit_trajectory") == stage_key(explicit, "fit_trajectory")
         assert load_config(save_config(insertion, tmp_path / path.stem)).items() == insertion.items()
     assert level_max_steps(load_config(state, ["task=insertion"]), "keypose_predictor") == 20000  # the predictor keeps its own
-    for method in ("dp", "bikc"):
-        assert level_max_steps(load_config(REPO / f"configs/state/{method}.yaml", ["task=insertion"]), "trajectory") == 20000, method
+    # the baselines' budgets, each chosen on the tuning seeds (benchmarks/baseline_budgets.sh): BiKC the task's,
+    # DP 40000 and 60000 on Insertion, ACT 6000 and 12000 on Insertion (task_overrides)
+    for method, transfer_steps, insertion_steps in (("bikc", 20000, 30000), ("dp", 40000, 60000), ("act", 6000, 12000)):
+        path = REPO / f"configs/state/{method}.yaml"
+        assert level_max_steps(load_config(path), "trajectory") == transfer_steps, method
+        assert level_max_steps(load_config(path, ["task=insertion"]), "trajectory") == insertion_steps, method
     with pytest.raises(ConfigError, match="train.max_steps is a number of steps .* got 'long'"):
         load_config(cp, ["train.max_steps=long"])
     with pytest.raises(ConfigError, match="trajectory.max_steps must be >= 1 \\(or null\\), got 0"):
         load_config(state, ["trajectory.max_steps=0"])
     with pytest.raises(ConfigError, match="'task' is resolved to a number when a run config loads"):
         level_max_steps(OmegaConf.create({"trajectory": {"max_steps": "task"}, "train": {"max_steps": 6000}}), "trajectory")
+
+
+def test_task_overrides_apply_on_their_task_only_and_the_command_line_wins(tmp_path):
+    """A config's task_overrides (task name -> key=value overrides) apply when the run is on that task, before
+    the command line's; the resolved config keeps the values, not the table, so a saved run reloads as it ran."""
+    from bikc.pipeline import level_max_steps
+
+    cfg = tmp_path / "act_like.yaml"
+    cfg.write_text(f"base: {REPO / 'configs/state/act.yaml'}\n"
+                   "task_overrides:\n  insertion: [trajectory.max_steps=12000, evaluate.episodes=7]\n")
+    transfer, insertion = load_config(cfg), load_config(cfg, ["task=insertion"])
+    assert level_max_steps(transfer, "trajectory") == 6000 and transfer.evaluate.episodes == 50
+    assert level_max_steps(insertion, "trajectory") == 12000 and insertion.evaluate.episodes == 7
+    assert "task_overrides" not in insertion
+    assert load_config(cfg, ["task=insertion", "trajectory.max_steps=500"]).trajectory.max_steps == 500  # command line wins
+    saved = save_config(load_config(cfg, ["task=insertion", "trajectory.max_steps=500"]), tmp_path / "run")
+    assert load_config(saved).trajectory.max_steps == 500  # no table left in the saved run to apply again
+    for text, message in (("  insertoin: [seed=1]\n", "insertoin"),
+                          ("  insertion: seed=1\n", "task_overrides.insertion must be a list of key=value strings"),
+                          ("  insertion: [task=transfer_cube]\n", "cannot set the task"),
+                          ("  insertion: [seed]\n", "must look like key=value")):
+        cfg.write_text(f"base: {REPO / 'configs/state/act.yaml'}\ntask_overrides:\n{text}")
+        with pytest.raises(BikcError, match=message):
+            load_config(cfg, ["task=insertion"])
+    cfg.write_text(f"base: {REPO / 'configs/state/bikc_plus.yaml'}\ntask_overrides: [seed=1]\n")
+    with pytest.raises(ConfigError, match="task_overrides must map a task name"):
+        load_config(cfg)
+    cfg.write_text(f"base: {REPO / 'configs/state/act.yaml'}\ntask_overrides: [seed=1]\n")  # a list onto the base's mapping
+    with pytest.raises(ConfigError, match="cannot merge a config onto its base"):
+        load_config(cfg)
 
 
 def test_bad_files(tmp_path):

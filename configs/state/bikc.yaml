@@ -13,4 +13,6 @@ keypose_predictor:
 trajectory:
   network: {hidden_dims: [512, 512, 512]}
   clock_steps: 0         # BiKC+'s sub-stage clock on Insertion is not measured for BiKC
-  max_steps: 20000       # on every task: BiKC+'s 30000 steps on Insertion are not measured for BiKC
+  # task: BiKC+'s generator budget, 20000 steps on Transfer, 30000 on Insertion (Insertion, tuning seeds, 300
+  # rollouts, seed 0: 20000 steps 52.0, 30000 62.7; benchmarks/baseline_budgets.sh)
+  max_steps: task
