@@ -564,7 +564,8 @@ def apply_task_overrides(raw: DictConfig, overrides: Sequence[str] = (), source:
         if not OmegaConf.is_list(items) or not all(isinstance(t, str) for t in items):
             raise ConfigError(f"{source}: task_overrides.{name} must be a list of key=value strings "
                               f"(e.g. [trajectory.max_steps=12000]), got {items!r}")
-        if any(t.split("=", 1)[0].strip().split(".")[0] in ("task", "task_overrides") for t in items):
+        # parsed as the command line's overrides are (so a malformed entry of any task is refused here)
+        if any(parse_override(t)[0].split(".")[0] in ("task", "task_overrides") for t in items):
             raise ConfigError(f"{source}: task_overrides.{name} cannot set the task or task_overrides: {list(items)}")
     task = OmegaConf.select(raw, "task.name", default=None)
     if task in table:

@@ -236,7 +236,8 @@ def test_task_overrides_apply_on_their_task_only_and_the_command_line_wins(tmp_p
     for text, message in (("  insertoin: [seed=1]\n", "insertoin"),
                           ("  insertion: seed=1\n", "task_overrides.insertion must be a list of key=value strings"),
                           ("  insertion: [task=transfer_cube]\n", "cannot set the task"),
-                          ("  insertion: [seed]\n", "must look like key=value")):
+                          ("  insertion: [seed]\n", "must look like key=value"),
+                          ("  transfer_cube: [seed]\n", "must look like key=value")):  # another task's entry too
         cfg.write_text(f"base: {REPO / 'configs/state/act.yaml'}\ntask_overrides:\n{text}")
         with pytest.raises(BikcError, match=message):
             load_config(cfg, ["task=insertion"])
