@@ -4,6 +4,9 @@
 # about 30 minutes of training a model on 2 cores: the config's own steps, the steps BiKC+'s and CP's generators
 # get on the task (20000 on Transfer Cube, 30000 on Insertion), and for DP, whose MLP trains about 3x faster
 # than BiKC+'s generator, twice those; ACT's transformer trains about 10x slower, so it gets twice its 6000.
+# A second round, fixed after the first and before its runs: where the first round chose its largest candidate
+# (the tuning curve still rising), that budget doubled once more if it stays within the 30 minutes (DP 80000 on
+# Transfer, 120000 on Insertion; BiKC 60000 on Insertion; ACT's 24000 would take about an hour, so not).
 #   bash benchmarks/baseline_budgets.sh fit        # the b<k>_s0 runs that are missing (k: thousands of steps),
 #                                                  # each fit's evaluation on 300 tuning rollouts
 #   bash benchmarks/baseline_budgets.sh evaluate TASK METHOD=STEPS ...   # once, on the 50 evaluation seeds
@@ -13,7 +16,7 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 # task method: candidate steps (the config's first)
-CANDIDATES="transfer_cube:dp:20000,40000 insertion:dp:20000,30000,60000 insertion:bikc:20000,30000 insertion:act:6000,12000"
+CANDIDATES="transfer_cube:dp:20000,40000,80000 insertion:dp:20000,30000,60000,120000 insertion:bikc:20000,30000,60000 insertion:act:6000,12000"
 run_dir() { echo "runs/$1/$2/b$(( $3 / 1000 ))_s0"; }
 
 case "${1:-}" in

@@ -204,9 +204,9 @@ def test_the_generator_budget_is_each_tasks_choice_for_bikc_plus_and_cp(tmp_path
         assert stage_key(insertion, "fit_trajectory") == stage_key(explicit, "fit_trajectory")
         assert load_config(save_config(insertion, tmp_path / path.stem)).items() == insertion.items()
     assert level_max_steps(load_config(state, ["task=insertion"]), "keypose_predictor") == 20000  # the predictor keeps its own
-    # the baselines' budgets, each chosen on the tuning seeds (benchmarks/baseline_budgets.sh): BiKC the task's,
-    # DP 40000 and 60000 on Insertion, ACT 6000 and 12000 on Insertion (task_overrides)
-    for method, transfer_steps, insertion_steps in (("bikc", 20000, 30000), ("dp", 40000, 60000), ("act", 6000, 12000)):
+    # the baselines' budgets, each chosen on the tuning seeds (benchmarks/baseline_budgets.sh): BiKC 20000 and 60000 on Insertion,
+    # DP 80000 and 120000 on Insertion, ACT 6000 and 12000 on Insertion (task_overrides)
+    for method, transfer_steps, insertion_steps in (("bikc", 20000, 60000), ("dp", 80000, 120000), ("act", 6000, 12000)):
         path = REPO / f"configs/state/{method}.yaml"
         assert level_max_steps(load_config(path), "trajectory") == transfer_steps, method
         assert level_max_steps(load_config(path, ["task=insertion"]), "trajectory") == insertion_steps, method
