@@ -139,7 +139,7 @@ class TrajectorySection:
     network: dict[str, Any] = _node("unet1d")
     head: dict[str, Any] = _node("consistency")
     # training steps of this level (null: train.max_steps). "task": the task's own budget for the state
-    # configs (its class attribute ``generator_max_steps``: 30000 on Insertion, 20000 elsewhere), resolved
+    # configs (its class attribute ``generator_max_steps``: 60000 on Insertion, 20000 elsewhere), resolved
     # when the run config is validated (the saved config.yaml holds the number).
     max_steps: int | str | None = None
     # Where a training sample's target keypose changes. null: at the labelled keypose steps (the paper).

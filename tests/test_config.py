@@ -191,16 +191,20 @@ def test_the_sub_stage_clock_is_each_tasks_choice_for_bikc_plus_only(tmp_path):
 
 def test_the_generator_budget_is_each_tasks_choice_for_bikc_plus_and_cp(tmp_path):
     """trajectory.max_steps: task (BiKC+) and train.max_steps: task (CP, one level) resolve to the task's
-    generator budget: 30000 steps on Insertion, 20000 on Transfer (whose runs keep their keys); the baselines
-    have their own, chosen on the tuning seeds; the number is saved."""
+    generator budget: 60000 steps on Insertion, where the generator is 512 x 3 (task_overrides), 20000 on
+    Transfer at 1024 x 3 (whose runs keep their keys); the baselines have their own, chosen on the tuning seeds;
+    the number is saved."""
     from bikc.pipeline import level_max_steps, stage_key
 
     state, cp = REPO / "configs/state/bikc_plus.yaml", REPO / "configs/state/cp.yaml"
     for path, overrides in ((state, ["trajectory.max_steps=20000"]), (cp, ["train.max_steps=20000"])):
         transfer, insertion = load_config(path), load_config(path, ["task=insertion"])
-        assert level_max_steps(transfer, "trajectory") == 20000 and level_max_steps(insertion, "trajectory") == 30000
+        assert level_max_steps(transfer, "trajectory") == 20000 and level_max_steps(insertion, "trajectory") == 60000
+        assert list(transfer.trajectory.network.hidden_dims) == [1024] * 3
+        assert list(insertion.trajectory.network.hidden_dims) == [512] * 3
         assert stage_key(transfer, "fit_trajectory") == stage_key(load_config(path, overrides), "fit_trajectory")
-        explicit = load_config(path, ["task=insertion", overrides[0].replace("20000", "30000")])
+        explicit = load_config(path, ["task=insertion", overrides[0].replace("20000", "60000"),
+                                      "trajectory.network.hidden_dims=[512, 512, 512]"])
         assert stage_key(insertion, "fit_trajectory") == stage_key(explicit, "fit_trajectory")
         assert load_config(save_config(insertion, tmp_path / path.stem)).items() == insertion.items()
     assert level_max_steps(load_config(state, ["task=insertion"]), "keypose_predictor") == 20000  # the predictor keeps its own
@@ -241,7 +245,7 @@ def test_task_overrides_apply_on_their_task_only_and_the_command_line_wins(tmp_p
         cfg.write_text(f"base: {REPO / 'configs/state/act.yaml'}\ntask_overrides:\n{text}")
         with pytest.raises(BikcError, match=message):
             load_config(cfg, ["task=insertion"])
-    cfg.write_text(f"base: {REPO / 'configs/state/bikc_plus.yaml'}\ntask_overrides: [seed=1]\n")
+    cfg.write_text(f"base: {REPO / 'configs/bikc_plus.yaml'}\ntask_overrides: [seed=1]\n")
     with pytest.raises(ConfigError, match="task_overrides must map a task name"):
         load_config(cfg)
     cfg.write_text(f"base: {REPO / 'configs/state/act.yaml'}\ntask_overrides: [seed=1]\n")  # a list onto the base's mapping

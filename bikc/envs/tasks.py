@@ -152,10 +152,12 @@ class Insertion(AlohaTask):
     # (the expert's 20-step hold there); without the clock a learned generator that arrives where the expert
     # stood often stays until the episode ends (docs/results.md, "Insertion's sub-stage clock").
     generator_clock_steps = 200
-    # trajectory.max_steps: task (the state configs, BiKC+'s and CP's generators): 30000 steps instead of 20000.
-    # Tuning seeds, 300 rollouts a training seed: BiKC+ 87.7 / 81.7 / 86.3 -> 92.0 / 89.7 / 93.3, CP 73.7 / 68.0 /
-    # 74.0 -> 76.3 / 76.7 / 77.7 (docs/results.md, "How the state configs' recipe was chosen"); 13-28 minutes here
-    generator_max_steps = 30000
+    # trajectory.max_steps: task (the state configs, BiKC+'s and CP's generators, and BiKC's): 60000 steps, with
+    # the 512 x 3 generator the state configs take on Insertion (configs/state/bikc_plus.yaml, task_overrides), in
+    # the time 1024 x 3 trains 30000 (16-20 minutes here). Tuning seeds, 300 rollouts a training seed, pooled over
+    # seeds 0-2: 1024 x 3 at 30000 -> 512 x 3 at 60000, BiKC+ 90.7 -> 92.1, CP 76.8 -> 83.1 (docs/results.md,
+    # "How the state configs' recipe was chosen"). Before: 20000 -> 30000 steps at 1024 x 3, BiKC+ 85.2 -> 91.7.
+    generator_max_steps = 60000
     PEG_Z = 0.01
     SOCKET_Z = 0.022
     # task.expert_revision: 2 (the default) servoes the right arm onto the socket's axis in the replay while

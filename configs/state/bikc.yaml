@@ -13,9 +13,7 @@ keypose_predictor:
 trajectory:
   network: {hidden_dims: [512, 512, 512]}
   clock_steps: 0         # BiKC+'s sub-stage clock on Insertion is not measured for BiKC
-  # task: BiKC+'s generator budget on Transfer, 20000 steps; 60000 on Insertion (task_overrides below), chosen
+  # task: BiKC+'s generator budget, 20000 steps on Transfer, 60000 on Insertion; on Insertion chosen for BiKC
   # on the tuning seeds (300 rollouts, seed 0; benchmarks/baseline_budgets.sh, two rounds): 20000 steps 52.0,
-  # 30000 62.7, 60000 85.0 (17.5 minutes here; the 512 x 3 generator trains about 2.5x faster than BiKC+'s)
+  # 30000 62.7, 60000 85.0 (17.5 minutes here; a 512 x 3 generator trains about 2x faster than 1024 x 3)
   max_steps: task
-task_overrides:
-  insertion: [trajectory.max_steps=60000]

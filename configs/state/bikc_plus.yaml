@@ -77,17 +77,20 @@ trajectory:
   n_action_steps: 8
   obs_horizon: 2
   use_object_state: true
-  # task: the task's budget, 20000 steps on Transfer, 30000 on Insertion (more than the 20000 there before;
-  # tuning seeds, 300 rollouts a training seed: BiKC+ 85.2 -> 91.7, CP, its generator trained the same
-  # steps, 71.9 -> 76.9; 13-28 minutes here; evaluation seeds, once: BiKC+ 87.3 -> 92.7, CP 78.7 -> 87.3).
-  # 20000 on Transfer: 40000 transferred less there (77.3 vs 80.7, seed 0).
+  # task: the task's budget, 20000 steps on Transfer, 60000 on Insertion, where the generator is 512 x 3
+  # (task_overrides below). 20000 on Transfer: 40000 transferred less there (77.3 vs 80.7, seed 0). Insertion,
+  # tuning seeds, 300 rollouts a training seed, pooled over seeds 0-2: 20000 -> 30000 steps at 1024 x 3, BiKC+
+  # 85.2 -> 91.7, CP 71.9 -> 76.9; then 1024 x 3 at 30000 -> 512 x 3 at 60000, in the same training time (16-20
+  # minutes here), BiKC+ 90.7 -> 92.1, CP 76.8 -> 83.1 (docs/results.md, "How the state configs' recipe was chosen").
   max_steps: task
   encoder: {name: state, hidden_dims: [256], out_dim: 64}
   # input_gain and 20000 steps: the generator tracks the predicted keyposes closely enough for eps = 0.06
   # (the grasp keypose reached in 99 of 100 tuning rollouts, 54 with the plain MLP at 6000 steps).
   # 1024 x 3 (2.8 M parameters; 13-20 minutes to train here, 7 at 512 x 3): measured on the tuning seeds, 300
   # rollouts a training seed, the same keypose predictor per seed: Transfer 59.7 -> 81.5 (seeds 0-4),
-  # Insertion 53.3 -> 71.1 (seeds 0-2). hidden_dims: [512, 512, 512] is the smaller generator of the earlier sweep.
+  # Insertion 53.3 -> 71.1 (seeds 0-2), both at the same steps. On Insertion 512 x 3 at twice the steps is the
+  # config (task_overrides below); 1024 x 3 at 30000 steps there: trajectory.max_steps=30000
+  # 'trajectory.network.hidden_dims=[1024,1024,1024]' (train.max_steps=30000 for CP).
   network: {name: mlp, hidden_dims: [1024, 1024, 1024], step_embed_dim: 64, conditioning: concat, input_gain: true}
   # s0 = s1 = 10: a fixed discretization N = 11 instead of the paper's 10 -> 160 curriculum (a deliberate
   # deviation, measured: the demonstrations are near-deterministic, and a chain of 10 intervals keeps the
@@ -131,3 +134,10 @@ evaluate:
   execution: chunk
   videos: 2            # rendered only for the videos (state policies never render)
   video_resolution: [240, 320]
+
+# Insertion: the trajectory generator 512 x 3, trained 60000 steps (trajectory.max_steps: task), instead of
+# 1024 x 3 at 30000, in the same training time; chosen on the tuning seeds by the rule fixed before the runs
+# (each of BiKC+ and CP gains on its 900 pooled rollouts). CP, whose generator this is too, takes it from here;
+# Transfer keeps 1024 x 3 at 20000 (512 x 3 at 40000 not measured there).
+task_overrides:
+  insertion: ['trajectory.network.hidden_dims=[512, 512, 512]']
